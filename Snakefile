@@ -1,0 +1,20 @@
+# vessel4d workflow. Logic lives in src/vessel4d; rules are thin script: adapters.
+from snakemake.utils import min_version
+
+min_version("9.0")
+
+
+configfile: "config/config.yaml"
+
+
+include: "rules/common.smk"
+include: "rules/synthetic.smk"
+include: "rules/reconstruct.smk"
+include: "rules/graph.smk"
+include: "rules/metrics.smk"
+
+
+rule all:
+    input:
+        ALL_OUTPUTS,
+    default_target: True

@@ -1,0 +1,49 @@
+# vessel4d study configuration.
+# Every default below is the value used in the paper (Nguyen et al., "4D Vessel
+# Reconstruction for Benchtop Thrombectomy Analysis"); see config/README.md for how to
+# describe your own study, and docs/method.md for what each parameter does.
+
+# Trial sheet (tab-separated): one row per trial. Relative paths in it are resolved
+# against the directory snakemake runs in (the repository root).
+trials: config/trials.tsv
+
+# Primitive filters applied before clustering (paper supplement S1.2).
+filter:
+  min_radius_mm: 0.07      # drop primitives whose largest 1-sigma axis is below this (mm)
+  min_opacity: 0.05        # drop primitives with opacity below this
+  min_rgb_std: 0.05        # drop near-grey primitives (std of R, G, B below this)
+  per_frame_filter: false  # also drop primitives per frame where scales vary over time
+
+# Two-stage clustering at t = 0: KMeans on RGB, then DBSCAN on XYZ per colour group (Eq. 1).
+cluster:
+  n_color_groups: 5        # K_c
+  eps_mm: 0.7              # DBSCAN eps (mm)
+  min_samples: 3           # DBSCAN minPts (counting the point itself)
+  seed: 0                  # KMeans random state
+
+# Static connectivity: 3D Delaunay on the t = 0 centroids, keep d <= mean + gamma * std (Eq. 5).
+graph:
+  gamma: 0.25
+
+# Spatial coherence filtering of u = x(t) - x(0) on the locked graph (Eqs. 6-8).
+coherence:
+  alpha: 0.1               # relaxation towards the weighted neighbour mean
+  kappa: 2.5               # Huber threshold tau = kappa * MAD scale
+  iterations: 1            # Jacobi iterations per frame
+  robust: true             # Huber-like weights (false: plain Laplacian relaxation)
+  eps: 1.0e-12             # numerical stabiliser
+
+# Neo-Hookean stress proxy sigma = mu (lambda^2 - 1/lambda), mu = E / (2 (1 + nu)) (Eqs. 12-13).
+stress:
+  youngs_modulus_mpa: 1.15 # silicone Young's modulus E (MPa)
+  poisson_ratio: 0.5       # nu; mu = E / 3 = 0.383 MPa
+
+# Which tracks the CSV tables report: "scf" (coherence-filtered, as the paper) or "raw".
+# metrics.h5 always holds both.
+metrics:
+  primary_variant: scf
+
+# The bundled deforming-tube example (used by the default trial sheet).
+example:
+  n_frames: 12
+  seed: 0

@@ -1,0 +1,72 @@
+# Validation of the config and the trial sheet, and input functions. No stage logic.
+import pandas as pd
+from snakemake.exceptions import WorkflowError
+from snakemake.utils import validate
+
+from vessel4d.provenance import stage_digest
+
+validate(config, "../workflow/schemas/config.schema.yaml")
+
+TRIAL_COLUMNS = ["trial", "condition", "source", "source_format", "mm_per_unit", "fps", "rois", "curation"]
+
+
+def number_or_text(value):
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return value
+
+
+def read_trial_sheet(path):
+    try:
+        sheet = pd.read_csv(path, sep="\t", comment="#", dtype=str, keep_default_na=False)
+    except FileNotFoundError:
+        raise WorkflowError(f"{path}: trial sheet not found (config key 'trials')")
+    missing = [c for c in TRIAL_COLUMNS if c not in sheet.columns]
+    if missing:
+        raise WorkflowError(
+            f"{path}: trial sheet is missing column(s) {', '.join(missing)}; "
+            f"expected columns: {', '.join(TRIAL_COLUMNS)}"
+        )
+    # Empty cells are absent values; numeric columns become numbers for the schema.
+    sheet = sheet.replace("", None)
+    for column in ("mm_per_unit", "fps"):
+        sheet[column] = sheet[column].map(number_or_text, na_action="ignore")
+    try:
+        validate(sheet, "../workflow/schemas/trials.schema.yaml", set_default=False)
+    except WorkflowError as exc:
+        raise WorkflowError(f"{path}: invalid trial sheet", exc)
+    duplicated = sheet["trial"][sheet["trial"].duplicated()].tolist()
+    if duplicated:
+        raise WorkflowError(f"{path}: trial names must be unique; repeated: {duplicated}")
+    return sheet.set_index("trial", drop=False)
+
+
+TRIALS = read_trial_sheet(config["trials"])
+
+
+wildcard_constraints:
+    trial="[A-Za-z0-9][A-Za-z0-9_.-]*",
+
+
+def trial_field(field):
+    return lambda wildcards: TRIALS.loc[wildcards.trial, field]
+
+
+def optional_number(value):
+    return None if pd.isna(value) else float(value)
+
+
+def curation_input(wildcards):
+    value = TRIALS.loc[wildcards.trial, "curation"]
+    return [] if value is None or pd.isna(value) else [value]
+
+
+TRIAL_DIR = "results/trials/{trial}"
+LOG_DIR = "results/logs/{trial}"
+
+ALL_OUTPUTS = [
+    *expand(TRIAL_DIR + "/summary.csv", trial=TRIALS.index),
+    *expand(TRIAL_DIR + "/metrics.csv", trial=TRIALS.index),
+    "results/study_summary.csv",
+]

@@ -1,0 +1,38 @@
+# Edge stretch, stress proxy, ROI summaries; study-level table.
+
+
+rule metrics:
+    input:
+        tracks=TRIAL_DIR + "/tracks.h5",
+        rois=trial_field("rois"),
+    output:
+        metrics=TRIAL_DIR + "/metrics.h5",
+        table=TRIAL_DIR + "/metrics.csv",
+        summary=TRIAL_DIR + "/summary.csv",
+    params:
+        options={**config["stress"], **config["metrics"]},
+        trial="{trial}",
+        code=stage_digest("metrics"),
+    log:
+        LOG_DIR + "/metrics.log",
+    conda:
+        "../envs/vessel4d.yaml"
+    script:
+        "../workflow/scripts/metrics.py"
+
+
+rule study_summary:
+    input:
+        summaries=expand(TRIAL_DIR + "/summary.csv", trial=TRIALS.index),
+    output:
+        summary="results/study_summary.csv",
+    params:
+        trials=list(TRIALS.index),
+        conditions=list(TRIALS["condition"]),
+        code=stage_digest("study"),
+    log:
+        "results/logs/study_summary.log",
+    conda:
+        "../envs/vessel4d.yaml"
+    script:
+        "../workflow/scripts/study_summary.py"

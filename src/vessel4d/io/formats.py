@@ -1,0 +1,209 @@
+"""Specifications of every HDF5 artifact vessel4d writes.
+
+Each artifact format is a :class:`FormatSpec`: a name (stored in the root attribute
+``vessel4d-format``), a semantic version (``format-version``) and the datasets it
+holds, each with dims, unit, dtype and a one-line doc. The writer refuses datasets
+that are not in the spec and the reader checks them against it, so this module and
+``docs/artifacts.md`` (kept in step by a test) are the single description of the
+on-disk formats.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+#: Dimensions whose length is fixed by definition.
+FIXED_DIM_SIZES = {"xyz": 3, "rgb": 3, "endpoint": 2, "quaternion": 4}
+
+
+@dataclass(frozen=True)
+class DatasetSpec:
+    """One dataset of an artifact.
+
+    Attributes
+    ----------
+    name : str
+        Path inside the file, e.g. ``"positions"`` or ``"scf/vertices"``.
+    dims : tuple of tuple of str
+        Allowed dimension names, one tuple per accepted layout (most datasets have
+        exactly one; ``scales`` may be static or per frame).
+    unit : str
+        ``mm``, ``s``, ``MPa`` or ``1`` (dimensionless).
+    dtype : str
+        ``float32``, ``float64``, ``int32``, ``int64``, ``bool`` or ``str``.
+    doc : str
+        One-line description stored in the dataset's ``doc`` attribute.
+    required : bool
+        Whether a valid file must contain it.
+    """
+
+    name: str
+    dims: tuple[tuple[str, ...], ...]
+    unit: str
+    dtype: str
+    doc: str
+    required: bool = True
+
+
+@dataclass(frozen=True)
+class FormatSpec:
+    """An artifact format: name, version, datasets and root attributes."""
+
+    name: str
+    version: str
+    doc: str
+    datasets: tuple[DatasetSpec, ...]
+    attrs: dict[str, str] = field(default_factory=dict)
+
+    def dataset(self, name: str) -> DatasetSpec:
+        """Return the spec of dataset ``name`` (KeyError when not part of the format)."""
+        for spec in self.datasets:
+            if spec.name == name:
+                return spec
+        raise KeyError(f"dataset {name!r} is not part of the {self.name!r} format")
+
+
+def _d(name, dims, unit, dtype, doc, required=True):
+    layouts = dims if isinstance(dims[0], tuple) else (tuple(dims),)
+    return DatasetSpec(name, layouts, unit, dtype, doc, required)
+
+
+TRAJECTORIES = FormatSpec(
+    name="trajectories",
+    version="1.0.0",
+    doc="Per-frame Gaussian primitives of a reconstruction (or an imported export).",
+    datasets=(
+        _d("positions", ("frame", "primitive", "xyz"), "mm", "float32",
+           "primitive centres per frame, world frame"),
+        _d("colors", ("primitive", "rgb"), "1", "float32",
+           "primitive colour at t = 0, RGB in [0, 1]"),
+        _d("opacity", ("primitive",), "1", "float32",
+           "primitive opacity in [0, 1] (after the sigmoid)", required=False),
+        _d("scales", (("primitive", "xyz"), ("frame", "primitive", "xyz")), "mm", "float32",
+           "1-sigma axis lengths of each primitive (static or per frame)", required=False),
+        _d("time_s", ("frame",), "s", "float64", "frame times, t = 0 at pullback onset"),
+        _d("valid", ("frame", "primitive"), "1", "bool",
+           "False where a primitive is missing in a frame", required=False),
+    ),
+    attrs={"source_format": "format the primitives were imported from"},
+)
+
+CLUSTERS = FormatSpec(
+    name="clusters",
+    version="1.0.0",
+    doc="Primitive filtering and two-stage (KMeans RGB, DBSCAN XYZ) clustering at t = 0.",
+    datasets=(
+        _d("keep", ("primitive",), "1", "bool",
+           "primitive passed the radius/opacity/colour filters (and is valid) at t = 0"),
+        _d("color_group", ("primitive",), "1", "int32",
+           "KMeans colour group of kept primitives; -1 for filtered ones"),
+        _d("labels", ("primitive",), "1", "int32",
+           "cluster id 0..K-1; -1 for filtered primitives and DBSCAN noise"),
+        _d("color_centers", ("color_group", "rgb"), "1", "float32",
+           "KMeans colour-group centres"),
+        _d("cluster_sizes", ("cluster",), "1", "int32", "member primitives per cluster"),
+        _d("valid", ("frame", "primitive"), "1", "bool",
+           "per-frame validity used for tracking (input validity and per-frame filters)"),
+    ),
+    attrs={
+        "filters_applied": "JSON list of the primitive filters that were applied",
+        "filters_skipped": "JSON list of filters skipped because their input was absent",
+    },
+)
+
+GRAPH = FormatSpec(
+    name="graph",
+    version="1.0.0",
+    doc="Fixed edge graph on the cluster centroids at t = 0 (pruned Delaunay, optionally curated).",
+    datasets=(
+        _d("rest_positions", ("vertex", "xyz"), "mm", "float64", "vertex positions x_k(0)"),
+        _d("cluster_ids", ("vertex",), "1", "int32", "cluster id (clusters artifact) of each vertex"),
+        _d("edges", ("edge", "endpoint"), "1", "int32",
+           "vertex index pairs (i < j), rows sorted lexicographically"),
+        _d("rest_lengths", ("edge",), "mm", "float64", "edge lengths at t = 0"),
+    ),
+    attrs={
+        "candidate_edges": "number of unique Delaunay candidate edges",
+        "length_mean_mm": "mean candidate edge length",
+        "length_std_mm": "population std of candidate edge lengths",
+        "length_threshold_mm": "pruning threshold mean + gamma * std",
+        "curated": "whether a curation file was applied",
+        "curation_summary": "JSON: what the curation removed",
+    },
+)
+
+TRACKS = FormatSpec(
+    name="tracks",
+    version="1.0.0",
+    doc="Vertex trajectories on the locked graph, raw and spatial-coherence filtered.",
+    datasets=(
+        _d("time_s", ("frame",), "s", "float64", "frame times"),
+        _d("raw/vertices", ("frame", "vertex", "xyz"), "mm", "float64",
+           "cluster centroids per frame (previous position kept where absent)"),
+        _d("scf/vertices", ("frame", "vertex", "xyz"), "mm", "float64",
+           "vertices after spatial coherence filtering of u = x(t) - x(0)"),
+        _d("present", ("frame", "vertex"), "1", "bool",
+           "vertex had at least one valid member primitive in the frame"),
+        _d("edges", ("edge", "endpoint"), "1", "int32", "locked edge list (graph artifact)"),
+        _d("cluster_ids", ("vertex",), "1", "int32", "cluster id of each vertex"),
+    ),
+)
+
+_VARIANT_DATASETS = (
+    ("vertex_displacement_mm", ("frame", "vertex"), "mm", "float64",
+     "displacement magnitude ||x_k(t) - x_k(0)|| per vertex"),
+    ("edge_stretch", ("frame", "edge"), "1", "float64", "edge stretch l_e(t) / l_e(0)"),
+    ("edge_stress_mpa", ("frame", "edge"), "MPa", "float64",
+     "signed Neo-Hookean stress proxy mu (lambda^2 - 1/lambda)"),
+    ("displacement_median_mm", ("roi", "frame"), "mm", "float64",
+     "median over ROI vertices of the displacement magnitude"),
+    ("stress_median_mpa", ("roi", "frame"), "MPa", "float64",
+     "median over ROI edges (both endpoints inside) of |sigma_e|"),
+    ("max_median_displacement_mm", ("roi",), "mm", "float64",
+     "temporal maximum of displacement_median_mm"),
+    ("displacement_peak_frame", ("roi",), "1", "int64", "first frame of that maximum"),
+    ("max_median_stress_mpa", ("roi",), "MPa", "float64", "temporal maximum of stress_median_mpa"),
+    ("stress_peak_frame", ("roi",), "1", "int64", "first frame of that maximum"),
+    ("whole_displacement_median_mm", ("frame",), "mm", "float64",
+     "median displacement magnitude over all vertices"),
+    ("whole_stress_median_mpa", ("frame",), "MPa", "float64", "median |sigma_e| over all edges"),
+)
+
+METRICS = FormatSpec(
+    name="metrics",
+    version="1.0.0",
+    doc="Edge stretch, stress proxy and ROI summaries, for the raw and the SCF tracks.",
+    datasets=(
+        _d("time_s", ("frame",), "s", "float64", "frame times"),
+        _d("edges", ("edge", "endpoint"), "1", "int32", "locked edge list"),
+        _d("rest_positions", ("vertex", "xyz"), "mm", "float64", "vertex positions at t = 0"),
+        _d("roi_names", ("roi",), "1", "str", "ROI short names"),
+        _d("roi_labels", ("roi",), "1", "str", "ROI human-readable labels"),
+        _d("roi_centers_mm", ("roi", "xyz"), "mm", "float64", "ROI sphere centres"),
+        _d("roi_radius_mm", ("roi",), "mm", "float64", "ROI sphere radii"),
+        _d("roi_membership", ("roi", "vertex"), "1", "bool", "vertex inside the ROI sphere at t = 0"),
+        _d("roi_edge_counts", ("roi",), "1", "int64", "edges with both endpoints in the ROI"),
+    )
+    + tuple(
+        _d(f"{variant}/{name}", dims, unit, dtype, f"{doc} ({variant} tracks)")
+        for variant in ("raw", "scf")
+        for name, dims, unit, dtype, doc in _VARIANT_DATASETS
+    ),
+    attrs={
+        "primary_variant": "tracks variant reported in the CSV tables (scf or raw)",
+        "peak_frame": "whole-vessel peak frame: argmax of the primary variant's "
+        "whole_displacement_median_mm",
+    },
+)
+
+FORMATS: dict[str, FormatSpec] = {
+    spec.name: spec for spec in (TRAJECTORIES, CLUSTERS, GRAPH, TRACKS, METRICS)
+}
+
+
+def get_format(name: str) -> FormatSpec:
+    """Return the :class:`FormatSpec` called ``name``."""
+    try:
+        return FORMATS[name]
+    except KeyError:
+        raise KeyError(f"unknown artifact format {name!r}; known: {sorted(FORMATS)}") from None

@@ -1,0 +1,168 @@
+"""ROI definition files and curation files (small, reviewable YAML).
+
+ROI file (``resources/rois/*.yaml``)::
+
+    rois:
+      - name: R1                 # short name, used in tables
+        label: M1 mid segment    # human label, used in figures
+        center_mm: [0.0, 0.0, 0.0]
+        radius_mm: 3.0
+
+Curation file (``resources/curation/<trial>.yaml``), every key optional::
+
+    tolerance_mm: 0.5            # max distance from a listed position to its vertex
+    remove_clusters:             # rest positions (t = 0) of clusters to delete
+      - [1.2, 3.4, 5.6]
+    remove_edges:                # endpoint rest positions of edges to delete
+      - [[0.0, 1.0, 2.0], [0.5, 1.5, 2.5]]
+    crop:
+      box: {min: [-10, -5, -5], max: [10, 5, 5]}
+      planes:                    # keep the side the normal points to
+        - {point: [12, 0, 0], normal: [-1, 0, 0]}
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from vessel4d.errors import InputError
+from vessel4d.graph.curation import Curation
+
+_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+
+
+@dataclass(frozen=True)
+class Roi:
+    """A spherical region of interest on the t = 0 graph (mm)."""
+
+    name: str
+    label: str
+    center_mm: tuple[float, float, float]
+    radius_mm: float
+
+
+def _load_yaml(path: Path, what: str):
+    if not path.is_file():
+        raise InputError(f"{path}: {what} file not found")
+    try:
+        with open(path, encoding="utf-8") as fh:
+            return yaml.safe_load(fh)
+    except yaml.YAMLError as exc:
+        raise InputError(f"{path}: not valid YAML ({exc})") from None
+
+
+def _vector(value, path: Path, field: str, length: int = 3) -> np.ndarray:
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        array = None
+    if array is None or array.shape != (length,) or not np.isfinite(array).all():
+        raise InputError(f"{path}: {field} must be a list of {length} finite numbers (mm), "
+                         f"got {value!r}")
+    return array
+
+
+def read_rois(path: str | os.PathLike) -> list[Roi]:
+    """Read an ROI file.
+
+    Returns
+    -------
+    list of Roi
+        In file order.
+
+    Raises
+    ------
+    InputError
+        Missing file, bad YAML, missing or malformed fields, duplicate names.
+    """
+    path = Path(path)
+    doc = _load_yaml(path, "ROI")
+    if not isinstance(doc, dict) or not isinstance(doc.get("rois"), list) or not doc["rois"]:
+        raise InputError(f"{path}: expected a top-level 'rois' list with at least one ROI")
+    rois, seen = [], set()
+    for k, entry in enumerate(doc["rois"]):
+        where = f"rois[{k}]"
+        if not isinstance(entry, dict):
+            raise InputError(f"{path}: {where} must be a mapping with name, center_mm, radius_mm")
+        missing = [key for key in ("name", "center_mm", "radius_mm") if key not in entry]
+        if missing:
+            raise InputError(f"{path}: {where} is missing {', '.join(missing)}")
+        name = str(entry["name"])
+        if not _NAME.match(name):
+            raise InputError(f"{path}: {where}.name {name!r} must be letters, digits, '_', '.', '-'")
+        if name in seen:
+            raise InputError(f"{path}: ROI name {name!r} appears twice")
+        seen.add(name)
+        center = _vector(entry["center_mm"], path, f"{where}.center_mm")
+        radius = entry["radius_mm"]
+        if not isinstance(radius, (int, float)) or not math.isfinite(radius) or radius <= 0:
+            raise InputError(f"{path}: {where}.radius_mm must be a positive number (mm), "
+                             f"got {radius!r}")
+        rois.append(Roi(name, str(entry.get("label", name)), tuple(center.tolist()), float(radius)))
+    return rois
+
+
+_CURATION_KEYS = {"tolerance_mm", "remove_clusters", "remove_edges", "crop"}
+
+
+def read_curation(path: str | os.PathLike) -> Curation:
+    """Read a position-keyed curation file into a :class:`~vessel4d.graph.Curation`.
+
+    Raises
+    ------
+    InputError
+        Missing file, bad YAML, unknown keys, malformed positions.
+    """
+    path = Path(path)
+    doc = _load_yaml(path, "curation")
+    if doc is None:
+        doc = {}
+    if not isinstance(doc, dict):
+        raise InputError(f"{path}: expected a mapping with keys {sorted(_CURATION_KEYS)}")
+    unknown = sorted(set(doc) - _CURATION_KEYS)
+    if unknown:
+        raise InputError(f"{path}: unknown keys {unknown}; allowed: {sorted(_CURATION_KEYS)}")
+    tolerance = doc.get("tolerance_mm", 0.5)
+    if not isinstance(tolerance, (int, float)) or not tolerance > 0:
+        raise InputError(f"{path}: tolerance_mm must be a positive number, got {tolerance!r}")
+    clusters = [_vector(p, path, f"remove_clusters[{k}]")
+                for k, p in enumerate(doc.get("remove_clusters") or [])]
+    edges = []
+    for k, pair in enumerate(doc.get("remove_edges") or []):
+        if not isinstance(pair, (list, tuple)) or len(pair) != 2:
+            raise InputError(f"{path}: remove_edges[{k}] must be a pair of positions [[x,y,z],[x,y,z]]")
+        edges.append([_vector(p, path, f"remove_edges[{k}][{e}]") for e, p in enumerate(pair)])
+    crop = doc.get("crop") or {}
+    if not isinstance(crop, dict) or set(crop) - {"box", "planes"}:
+        raise InputError(f"{path}: crop must be a mapping with 'box' and/or 'planes'")
+    box = None
+    if "box" in crop:
+        b = crop["box"]
+        if not isinstance(b, dict) or set(b) != {"min", "max"}:
+            raise InputError(f"{path}: crop.box must have exactly 'min' and 'max'")
+        box = np.stack([_vector(b["min"], path, "crop.box.min"), _vector(b["max"], path, "crop.box.max")])
+        if np.any(box[0] >= box[1]):
+            raise InputError(f"{path}: crop.box.min must be below crop.box.max on every axis")
+    planes = []
+    for k, plane in enumerate(crop.get("planes") or []):
+        if not isinstance(plane, dict) or set(plane) != {"point", "normal"}:
+            raise InputError(f"{path}: crop.planes[{k}] must have exactly 'point' and 'normal'")
+        normal = _vector(plane["normal"], path, f"crop.planes[{k}].normal")
+        if not np.linalg.norm(normal) > 0:
+            raise InputError(f"{path}: crop.planes[{k}].normal must be non-zero")
+        planes.append([_vector(plane["point"], path, f"crop.planes[{k}].point"), normal])
+    return Curation(
+        remove_clusters=np.asarray(clusters, dtype=np.float64).reshape(-1, 3),
+        remove_edges=np.asarray(edges, dtype=np.float64).reshape(-1, 2, 3),
+        crop_box=box,
+        crop_planes=np.asarray(planes, dtype=np.float64).reshape(-1, 2, 3),
+        tolerance_mm=float(tolerance),
+        source=str(path),
+    )

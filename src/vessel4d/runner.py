@@ -1,0 +1,42 @@
+"""Run a stage with logging and user-facing errors (shared by rules and the CLI)."""
+
+from __future__ import annotations
+
+import logging
+import sys
+from typing import Callable
+
+from vessel4d.errors import InputError
+
+_FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"
+
+
+def configure_logging(log_path: str | None = None, *, level: int = logging.INFO) -> None:
+    """Log vessel4d messages to stderr and, if given, to ``log_path``."""
+    logger = logging.getLogger("vessel4d")
+    logger.setLevel(level)
+    logger.handlers.clear()
+    handlers = [logging.StreamHandler(sys.stderr)]
+    if log_path:
+        handlers.append(logging.FileHandler(log_path, mode="w", encoding="utf-8"))
+    for handler in handlers:
+        handler.setFormatter(logging.Formatter(_FORMAT))
+        logger.addHandler(handler)
+
+
+def run_stage(func: Callable, *args, log_path: str | None = None, **kwargs) -> None:
+    """Call ``func(*args, **kwargs)``; on bad input log one clear message and exit 1.
+
+    Programming errors are not caught: their traceback is the useful report.
+    """
+    configure_logging(log_path)
+    try:
+        func(*args, **kwargs)
+    except InputError as exc:
+        logging.getLogger("vessel4d").error("%s", exc)
+        raise SystemExit(1) from None
+
+
+def run_snakemake_stage(smk, func: Callable, *args, **kwargs) -> None:
+    """:func:`run_stage` for a Snakemake ``script:`` adapter (logs to the rule's log)."""
+    run_stage(func, *args, log_path=smk.log[0] if len(smk.log) else None, **kwargs)

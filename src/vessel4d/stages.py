@@ -1,0 +1,385 @@
+"""Workflow stages: read artifacts, call the array core, write artifacts.
+
+Each function here is what one Snakemake rule (through its thin ``script:``
+adapter) and the CLI call. They take paths and keyword parameters, do all file
+access through :mod:`vessel4d.io`, and record their parameters and the SHA-256 of
+their inputs in the artifacts they write.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from pathlib import Path
+from typing import Iterable, Sequence
+
+import numpy as np
+import pandas as pd
+
+from vessel4d import graph, metrics
+from vessel4d.errors import InputError
+from vessel4d.io import atomic_path, read_artifact, write_artifact
+from vessel4d.io.importers import load_trajectories
+from vessel4d.io.regions import read_curation, read_rois
+
+log = logging.getLogger("vessel4d")
+
+PathLike = str | os.PathLike
+
+#: Name of the whole-vessel row in the metrics and summary tables.
+WHOLE_VESSEL = "whole_vessel"
+VARIANTS = ("raw", "scf")
+
+
+def import_trajectories(
+    source: PathLike,
+    out: PathLike,
+    *,
+    source_format: str,
+    mm_per_unit: float = 1.0,
+    fps: float | None = None,
+) -> None:
+    """Import a reconstruction export into a ``trajectories`` artifact.
+
+    Parameters
+    ----------
+    source : path-like
+        File or folder, as ``source_format`` requires.
+    out : path-like
+        Destination ``trajectories.h5``.
+    source_format : {"trajectories-h5", "ply-4dgs", "npy-xyzrgb"}
+    mm_per_unit : float
+        World units -> mm.
+    fps : float, optional
+        Frame rate (Hz); required by the formats that carry no frame times.
+    """
+    data = load_trajectories(source, source_format, mm_per_unit=mm_per_unit, fps=fps)
+    n_frames, n_points, _ = data["positions"].shape
+    log.info("imported %s (%s): %d frames x %d primitives", source, source_format,
+             n_frames, n_points)
+    write_artifact(
+        out, "trajectories", data,
+        params={"source_format": source_format, "mm_per_unit": mm_per_unit, "fps": fps},
+        inputs={"source": source},
+        attrs={"source_format": source_format},
+    )
+
+
+def cluster_trajectories(
+    trajectories: PathLike,
+    out: PathLike,
+    *,
+    min_radius_mm: float = 0.07,
+    min_opacity: float = 0.05,
+    min_rgb_std: float = 0.05,
+    per_frame_filter: bool = False,
+    n_color_groups: int = 5,
+    eps_mm: float = 0.7,
+    min_samples: int = 3,
+    seed: int = 0,
+) -> None:
+    """Filter primitives and cluster them at t = 0 into a ``clusters`` artifact.
+
+    Filters whose input is absent from the trajectories (opacity and scales of an
+    XYZRGB export) are skipped and the skip is logged and recorded. With
+    ``per_frame_filter`` and per-frame scales, a primitive failing the filter in a
+    frame is treated as missing in that frame during tracking; membership is
+    always decided at t = 0.
+    """
+    traj = read_artifact(trajectories, "trajectories")
+    positions, colors = traj["positions"], traj["colors"]
+    n_frames, n_points, _ = positions.shape
+    scales, opacity = traj.get("scales"), traj.get("opacity")
+    skipped = [name for name, value in (("min_radius_mm", scales), ("min_opacity", opacity))
+               if value is None]
+    applied = [name for name in ("min_radius_mm", "min_opacity") if name not in skipped]
+    applied.append("min_rgb_std")
+    if skipped:
+        log.warning("%s holds no %s: filters %s skipped", trajectories,
+                    " or ".join(n.removeprefix("min_").removesuffix("_mm") for n in skipped),
+                    skipped)
+    passed = graph.filter_primitives(scales, opacity, colors, min_radius_mm=min_radius_mm,
+                                     min_opacity=min_opacity, min_rgb_std=min_rgb_std)
+    valid = traj.get("valid")
+    valid = np.ones((n_frames, n_points), bool) if valid is None else valid.astype(bool)
+    if passed.ndim == 2:
+        keep = passed[0] & valid[0]
+        if per_frame_filter:
+            valid = valid & passed
+    else:
+        keep = passed & valid[0]
+    log.info("filters kept %d of %d primitives at t = 0", keep.sum(), n_points)
+    if keep.sum() < 3:
+        raise InputError(f"{trajectories}: only {int(keep.sum())} primitives pass the filters "
+                         f"(min_radius_mm={min_radius_mm}, min_opacity={min_opacity}, "
+                         f"min_rgb_std={min_rgb_std}); nothing to cluster")
+    kept = np.flatnonzero(keep)
+    groups, centers = graph.kmeans_color_groups(colors[kept], n_color_groups=n_color_groups,
+                                                seed=seed)
+    kept_labels = graph.dbscan_within_groups(positions[0, kept], groups, eps_mm=eps_mm,
+                                             min_samples=min_samples)
+    color_group = np.full(n_points, -1, dtype=np.int64)
+    color_group[kept] = groups
+    labels = np.full(n_points, -1, dtype=np.int64)
+    labels[kept] = kept_labels
+    n_clusters = int(labels.max()) + 1
+    if n_clusters < 5:
+        raise InputError(f"{trajectories}: DBSCAN (eps_mm={eps_mm}, min_samples={min_samples}) "
+                         f"found {n_clusters} clusters; at least 5 are needed for a graph")
+    log.info("%d colour groups, %d clusters, %d noise primitives", len(centers), n_clusters,
+             int((kept_labels < 0).sum()))
+    write_artifact(
+        out, "clusters",
+        {"keep": keep, "color_group": color_group, "labels": labels,
+         "color_centers": centers, "cluster_sizes": np.bincount(labels[labels >= 0]),
+         "valid": valid},
+        params={"min_radius_mm": min_radius_mm, "min_opacity": min_opacity,
+                "min_rgb_std": min_rgb_std, "per_frame_filter": per_frame_filter,
+                "n_color_groups": n_color_groups, "eps_mm": eps_mm,
+                "min_samples": min_samples, "seed": seed},
+        inputs={"trajectories": trajectories},
+        attrs={"filters_applied": applied, "filters_skipped": skipped},
+    )
+
+
+def build_graph(trajectories: PathLike, clusters: PathLike, out: PathLike, *,
+                gamma: float = 0.25) -> None:
+    """Cluster centroids at t = 0 and their pruned Delaunay graph (``graph`` artifact)."""
+    traj = read_artifact(trajectories, "trajectories")
+    cl = read_artifact(clusters, "clusters")
+    rest, _ = graph.track_clusters(traj["positions"][:1], cl["labels"], valid=cl["valid"][:1])
+    rest = rest[0]
+    pruning = graph.prune_edges(rest, graph.delaunay_candidates(rest), gamma=gamma)
+    log.info("Delaunay: %d candidate edges, kept %d (d <= %.3f mm)", pruning.n_candidates,
+             len(pruning.edges), pruning.threshold_mm)
+    _write_graph(out, rest, np.arange(len(rest)), pruning.edges,
+                 params={"gamma": gamma}, inputs={"trajectories": trajectories,
+                                                  "clusters": clusters},
+                 attrs={"candidate_edges": pruning.n_candidates,
+                        "length_mean_mm": pruning.mean_mm, "length_std_mm": pruning.std_mm,
+                        "length_threshold_mm": pruning.threshold_mm, "curated": False})
+
+
+def _write_graph(out, rest, cluster_ids, edges, *, params, inputs, attrs):
+    edges = np.asarray(edges, dtype=np.int64)
+    write_artifact(
+        out, "graph",
+        {"rest_positions": rest, "cluster_ids": cluster_ids, "edges": edges,
+         "rest_lengths": np.linalg.norm(rest[edges[:, 0]] - rest[edges[:, 1]], axis=1)},
+        params=params, inputs=inputs, attrs=attrs,
+    )
+
+
+def curate_graph(graph_path: PathLike, out: PathLike, *, curation: PathLike | None = None) -> None:
+    """Apply a position-keyed curation file once at t = 0 (or none) and lock the topology."""
+    g = read_artifact(graph_path, "graph")
+    rest, edges, cluster_ids = g["rest_positions"], g["edges"], g["cluster_ids"]
+    inputs = {"graph": graph_path}
+    attrs = {key: g.attrs[key] for key in
+             ("candidate_edges", "length_mean_mm", "length_std_mm", "length_threshold_mm")}
+    if curation:
+        result = graph.apply_curation(rest, edges, read_curation(curation))
+        log.info("curation %s: %s", curation, result.summary)
+        kept, edges, summary = result.kept_vertices, result.edges, result.summary
+        inputs["curation"] = curation
+    else:
+        log.info("no curation file: graph used as built")
+        kept, summary = np.arange(len(rest)), {}
+    attrs.update(curated=bool(curation), curation_summary=summary)
+    _write_graph(out, rest[kept], cluster_ids[kept], edges,
+                 params={"curation": os.fspath(curation) if curation else None},
+                 inputs=inputs, attrs=attrs)
+
+
+def track_graph(
+    trajectories: PathLike,
+    clusters: PathLike,
+    graph_path: PathLike,
+    out: PathLike,
+    *,
+    alpha: float = 0.1,
+    kappa: float = 2.5,
+    iterations: int = 1,
+    robust: bool = True,
+    eps: float = 1e-12,
+) -> None:
+    """Track the locked graph's vertices in every frame, raw and coherence-filtered."""
+    traj = read_artifact(trajectories, "trajectories")
+    cl = read_artifact(clusters, "clusters")
+    g = read_artifact(graph_path, "graph")
+    cluster_ids, edges = g["cluster_ids"], g["edges"]
+    labels = cl["labels"]
+    vertex_of_cluster = np.full(int(labels.max()) + 1, -1, dtype=np.int64)
+    vertex_of_cluster[cluster_ids] = np.arange(len(cluster_ids))
+    vertex_labels = np.where(labels >= 0, vertex_of_cluster[np.maximum(labels, 0)], -1)
+    raw, present = graph.track_clusters(traj["positions"], vertex_labels, valid=cl["valid"])
+    absent = int((~present).sum())
+    if absent:
+        log.warning("%d vertex-frames had no valid member (previous position kept)", absent)
+    filtered = graph.spatial_coherence_filter(raw, edges, present=present, alpha=alpha,
+                                              kappa=kappa, iterations=iterations,
+                                              robust=robust, eps=eps)
+    log.info("tracked %d vertices over %d frames", raw.shape[1], raw.shape[0])
+    write_artifact(
+        out, "tracks",
+        {"time_s": traj["time_s"], "raw/vertices": raw, "scf/vertices": filtered,
+         "present": present, "edges": edges, "cluster_ids": cluster_ids},
+        params={"alpha": alpha, "kappa": kappa, "iterations": iterations, "robust": robust,
+                "eps": eps},
+        inputs={"trajectories": trajectories, "clusters": clusters, "graph": graph_path},
+    )
+
+
+def _roi_indices(rest, rois, rois_path, edges):
+    indices = []
+    for roi in rois:
+        if roi.name == WHOLE_VESSEL:
+            raise InputError(f"{rois_path}: ROI name {WHOLE_VESSEL!r} is reserved")
+        members = metrics.sphere_roi(rest, roi.center_mm, roi.radius_mm)
+        if members.size == 0:
+            nearest = float(np.min(np.linalg.norm(rest - np.asarray(roi.center_mm), axis=1)))
+            raise InputError(
+                f"{rois_path}: ROI {roi.name!r} (centre {list(roi.center_mm)} mm, radius "
+                f"{roi.radius_mm} mm) contains no graph vertex; the nearest vertex is "
+                f"{nearest:.2f} mm from its centre: is the ROI outside the vessel?")
+        if not metrics.roi_edge_mask(edges, members).any():
+            raise InputError(
+                f"{rois_path}: ROI {roi.name!r} contains {members.size} vertices but no edge "
+                f"with both endpoints inside; enlarge radius_mm")
+        indices.append(members)
+    return indices
+
+
+def compute_metrics(
+    tracks: PathLike,
+    rois_path: PathLike,
+    out_h5: PathLike,
+    out_csv: PathLike,
+    out_summary: PathLike,
+    *,
+    youngs_modulus_mpa: float = 1.15,
+    poisson_ratio: float = 0.5,
+    primary_variant: str = "scf",
+) -> None:
+    """Edge stretch, stress proxy and ROI displacement/stress summaries.
+
+    Writes ``metrics.h5`` (both variants) and, for ``primary_variant``, the tables
+    ``metrics.csv`` (roi, frame, time_s, displacement_median_mm, stress_median_mpa)
+    and ``summary.csv`` (one row per ROI plus the ``whole_vessel`` row).
+    """
+    if primary_variant not in VARIANTS:
+        raise InputError(f"primary_variant must be one of {VARIANTS}, got {primary_variant!r}")
+    tr = read_artifact(tracks, "tracks")
+    rois = read_rois(rois_path)
+    edges, time_s = tr["edges"], tr["time_s"]
+    rest = tr["raw/vertices"][0]
+    members = _roi_indices(rest, rois, rois_path, edges)
+    data = {
+        "time_s": time_s, "edges": edges, "rest_positions": rest,
+        "roi_names": [r.name for r in rois], "roi_labels": [r.label for r in rois],
+        "roi_centers_mm": np.array([r.center_mm for r in rois]),
+        "roi_radius_mm": np.array([r.radius_mm for r in rois]),
+        "roi_membership": np.stack([np.isin(np.arange(len(rest)), m) for m in members]),
+        "roi_edge_counts": [int(metrics.roi_edge_mask(edges, m).sum()) for m in members],
+    }
+    for variant in VARIANTS:
+        vertices = tr[f"{variant}/vertices"]
+        stress = metrics.neo_hookean_stress(metrics.edge_stretch(vertices, edges),
+                                            youngs_modulus_mpa=youngs_modulus_mpa,
+                                            poisson_ratio=poisson_ratio)
+        disp = np.stack([metrics.roi_displacement(vertices, m, name=r.name)
+                         for r, m in zip(rois, members)])
+        roi_s = np.stack([metrics.roi_stress(stress, edges, m, name=r.name)
+                          for r, m in zip(rois, members)])
+        d_peaks = [metrics.max_median(series) for series in disp]
+        s_peaks = [metrics.max_median(series) for series in roi_s]
+        vertex_disp = metrics.vertex_displacement(vertices)
+        data.update({
+            f"{variant}/vertex_displacement_mm": vertex_disp,
+            f"{variant}/edge_stretch": metrics.edge_stretch(vertices, edges),
+            f"{variant}/edge_stress_mpa": stress,
+            f"{variant}/displacement_median_mm": disp,
+            f"{variant}/stress_median_mpa": roi_s,
+            f"{variant}/max_median_displacement_mm": [v for v, _ in d_peaks],
+            f"{variant}/displacement_peak_frame": [f for _, f in d_peaks],
+            f"{variant}/max_median_stress_mpa": [v for v, _ in s_peaks],
+            f"{variant}/stress_peak_frame": [f for _, f in s_peaks],
+            f"{variant}/whole_displacement_median_mm": np.median(vertex_disp, axis=1),
+            f"{variant}/whole_stress_median_mpa": np.median(np.abs(stress), axis=1),
+        })
+    peak_value, peak_frame = metrics.max_median(
+        data[f"{primary_variant}/whole_displacement_median_mm"])
+    log.info("whole-vessel peak frame %d (median displacement %.3f mm)", peak_frame, peak_value)
+    write_artifact(
+        out_h5, "metrics", data,
+        params={"youngs_modulus_mpa": youngs_modulus_mpa, "poisson_ratio": poisson_ratio,
+                "primary_variant": primary_variant},
+        inputs={"tracks": tracks, "rois": rois_path},
+        attrs={"primary_variant": primary_variant, "peak_frame": peak_frame},
+    )
+    _write_tables(data, primary_variant, time_s, out_csv, out_summary)
+
+
+def _write_tables(data, variant, time_s, out_csv, out_summary):
+    names = list(data["roi_names"]) + [WHOLE_VESSEL]
+    labels = list(data["roi_labels"]) + ["whole vessel"]
+    disp = np.vstack([data[f"{variant}/displacement_median_mm"],
+                      data[f"{variant}/whole_displacement_median_mm"]])
+    stress = np.vstack([data[f"{variant}/stress_median_mpa"],
+                        data[f"{variant}/whole_stress_median_mpa"]])
+    n_frames = len(time_s)
+    per_frame = pd.DataFrame({
+        "roi": np.repeat(names, n_frames),
+        "frame": np.tile(np.arange(n_frames), len(names)),
+        "time_s": np.tile(time_s, len(names)),
+        "displacement_median_mm": disp.ravel(),
+        "stress_median_mpa": stress.ravel(),
+    })
+    d_peaks = [metrics.max_median(series) for series in disp]
+    s_peaks = [metrics.max_median(series) for series in stress]
+    summary = pd.DataFrame({
+        "roi": names,
+        "max_median_displacement_mm": [v for v, _ in d_peaks],
+        "displacement_peak_frame": [f for _, f in d_peaks],
+        "max_median_stress_mpa": [v for v, _ in s_peaks],
+        "stress_peak_frame": [f for _, f in s_peaks],
+        "label": labels,
+        "n_vertices": [int(m.sum()) for m in data["roi_membership"]]
+        + [len(data["rest_positions"])],
+        "n_edges": list(data["roi_edge_counts"]) + [len(data["edges"])],
+        "variant": variant,
+    })
+    write_csv(per_frame, out_csv)
+    write_csv(summary, out_summary)
+
+
+def write_csv(table: pd.DataFrame, path: PathLike) -> None:
+    """Write a table atomically with a fixed float format (deterministic bytes)."""
+    with atomic_path(path) as tmp:
+        table.to_csv(tmp, index=False, float_format="%.9g", lineterminator="\n")
+
+
+def study_summary(summaries: Sequence[PathLike], trials: Iterable[str],
+                  conditions: Iterable[str], out: PathLike) -> None:
+    """Concatenate per-trial ``summary.csv`` tables with trial and condition columns."""
+    tables = []
+    for path, trial, condition in zip(summaries, trials, conditions, strict=True):
+        table = pd.read_csv(path)
+        table.insert(0, "condition", condition)
+        table.insert(0, "trial", trial)
+        tables.append(table)
+    write_csv(pd.concat(tables, ignore_index=True), out)
+
+
+def make_example(out: PathLike, *, condition: str = "pull", magnitude_mm: float = 2.0,
+                 n_frames: int = 12, seed: int = 0) -> None:
+    """Write the bundled deforming-tube example as a (T, N, 6) XYZRGB ``.npy`` file."""
+    from vessel4d.examples import make_tube_example
+
+    array = make_tube_example(condition=condition, magnitude_mm=magnitude_mm,
+                              n_frames=n_frames, seed=seed)
+    out = Path(out)
+    with atomic_path(out) as tmp:
+        with open(tmp, "wb") as fh:
+            np.save(fh, array, allow_pickle=False)
+    log.info("wrote %s: %s example, %.1f mm, %s", out, condition, magnitude_mm, array.shape)

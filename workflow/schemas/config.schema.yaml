@@ -1,0 +1,63 @@
+$schema: "https://json-schema.org/draft/2020-12/schema"
+description: vessel4d study configuration (config/config.yaml)
+type: object
+additionalProperties: false
+properties:
+  trials:
+    type: string
+    description: path of the tab-separated trial sheet
+  filter:
+    type: object
+    additionalProperties: false
+    properties:
+      min_radius_mm: {type: number, minimum: 0}
+      min_opacity: {type: number, minimum: 0, maximum: 1}
+      min_rgb_std: {type: number, minimum: 0}
+      per_frame_filter: {type: boolean}
+    required: [min_radius_mm, min_opacity, min_rgb_std, per_frame_filter]
+  cluster:
+    type: object
+    additionalProperties: false
+    properties:
+      n_color_groups: {type: integer, minimum: 1}
+      eps_mm: {type: number, exclusiveMinimum: 0}
+      min_samples: {type: integer, minimum: 1}
+      seed: {type: integer, minimum: 0}
+    required: [n_color_groups, eps_mm, min_samples, seed]
+  graph:
+    type: object
+    additionalProperties: false
+    properties:
+      gamma: {type: number}
+    required: [gamma]
+  coherence:
+    type: object
+    additionalProperties: false
+    properties:
+      alpha: {type: number, minimum: 0, maximum: 1}
+      kappa: {type: number, exclusiveMinimum: 0}
+      iterations: {type: integer, minimum: 0}
+      robust: {type: boolean}
+      eps: {type: number, exclusiveMinimum: 0}
+    required: [alpha, kappa, iterations, robust, eps]
+  stress:
+    type: object
+    additionalProperties: false
+    properties:
+      youngs_modulus_mpa: {type: number, exclusiveMinimum: 0}
+      poisson_ratio: {type: number, minimum: -1, maximum: 0.5}
+    required: [youngs_modulus_mpa, poisson_ratio]
+  metrics:
+    type: object
+    additionalProperties: false
+    properties:
+      primary_variant: {enum: [scf, raw]}
+    required: [primary_variant]
+  example:
+    type: object
+    additionalProperties: false
+    properties:
+      n_frames: {type: integer, minimum: 2}
+      seed: {type: integer, minimum: 0}
+    required: [n_frames, seed]
+required: [trials, filter, cluster, graph, coherence, stress, metrics, example]

@@ -1,0 +1,38 @@
+$schema: "https://json-schema.org/draft/2020-12/schema"
+description: one row of the trial sheet (config/trials.tsv)
+type: object
+properties:
+  trial:
+    type: string
+    pattern: "^[A-Za-z0-9][A-Za-z0-9_.-]*$"
+    description: unique trial name (letters, digits, '_', '.', '-'); names the results folder
+  condition:
+    type: string
+    pattern: "^[A-Za-z0-9][A-Za-z0-9_.-]*$"
+    description: experimental condition the trial belongs to
+  source:
+    type: string
+    description: reconstruction export (file or folder, as source_format requires)
+  source_format:
+    enum: [trajectories-h5, ply-4dgs, npy-xyzrgb]
+    description: format of source
+  mm_per_unit:
+    type: number
+    exclusiveMinimum: 0
+    description: millimetres per world unit of the source
+  fps:
+    type: number
+    exclusiveMinimum: 0
+    description: frame rate (Hz); required unless the source carries frame times
+  rois:
+    type: string
+    description: ROI definition file (resources/rois/*.yaml)
+  curation:
+    type: string
+    description: optional position-keyed curation file (resources/curation/*.yaml)
+required: [trial, condition, source, source_format, mm_per_unit, rois]
+if:
+  properties:
+    source_format: {enum: [ply-4dgs, npy-xyzrgb]}
+then:
+  required: [fps]
