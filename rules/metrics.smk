@@ -8,7 +8,12 @@ rule metrics:
     output:
         metrics=TRIAL_DIR + "/metrics.h5",
         table=TRIAL_DIR + "/metrics.csv",
-        summary=TRIAL_DIR + "/summary.csv",
+        summary=report(
+            TRIAL_DIR + "/summary.csv",
+            caption="../workflow/report/summary.rst",
+            category="ROI metrics",
+            subcategory="{trial}",
+        ),
     params:
         options={**config["stress"], **config["metrics"]},
         trial="{trial}",
@@ -25,7 +30,11 @@ rule study_summary:
     input:
         summaries=expand(TRIAL_DIR + "/summary.csv", trial=TRIALS.index),
     output:
-        summary="results/study_summary.csv",
+        summary=report(
+            "results/study_summary.csv",
+            caption="../workflow/report/study_summary.rst",
+            category="Study",
+        ),
     params:
         trials=list(TRIALS.index),
         conditions=list(TRIALS["condition"]),

@@ -207,3 +207,22 @@ def get_format(name: str) -> FormatSpec:
         return FORMATS[name]
     except KeyError:
         raise KeyError(f"unknown artifact format {name!r}; known: {sorted(FORMATS)}") from None
+
+
+def spec_markdown() -> str:
+    """Markdown listing of every format (the generated part of ``docs/artifacts.md``)."""
+    lines = []
+    for spec in FORMATS.values():
+        lines += [f"### `{spec.name}` (format-version {spec.version})", "", spec.doc, "",
+                  "| dataset | dims | dtype | unit | required | description |",
+                  "|---|---|---|---|---|---|"]
+        for ds in spec.datasets:
+            dims = " or ".join("(" + ", ".join(d) + ")" for d in ds.dims)
+            lines.append(f"| `{ds.name}` | {dims} | {ds.dtype} | {ds.unit} | "
+                         f"{'yes' if ds.required else 'no'} | {ds.doc} |")
+        if spec.attrs:
+            lines += ["", "Root attributes besides the common ones:", ""]
+            lines += [f"- `{key}`: {doc}" for key, doc in spec.attrs.items()]
+        lines.append("")
+    return "\n".join(lines)
+

@@ -1,0 +1,85 @@
+"""ROI and curation files: parsing and clear errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vessel4d.errors import InputError
+from vessel4d.io.regions import read_curation, read_rois
+
+
+def _write(tmp_path, text, name="f.yaml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_read_rois_values(tmp_path):
+    path = _write(tmp_path, """
+rois:
+  - {name: R1, label: M1 mid segment, center_mm: [1, 2, 3], radius_mm: 2.5}
+  - {name: R2, center_mm: [0, 0, 0.5], radius_mm: 1}
+""")
+    rois = read_rois(path)
+    assert [r.name for r in rois] == ["R1", "R2"]
+    assert rois[0].label == "M1 mid segment" and rois[1].label == "R2"
+    assert rois[0].center_mm == (1.0, 2.0, 3.0) and rois[1].radius_mm == 1.0
+
+
+@pytest.mark.parametrize("text, message", [
+    ("rois: []", "at least one ROI"),
+    ("rois:\n  - {name: R1, radius_mm: 1}", r"rois\[0\] is missing center_mm"),
+    ("rois:\n  - {name: R1, center_mm: [1, 2], radius_mm: 1}", r"rois\[0\]\.center_mm must be a list of 3"),
+    ("rois:\n  - {name: R1, center_mm: [1, 2, 3], radius_mm: -1}", "radius_mm must be a positive"),
+    ("rois:\n  - {name: R1, center_mm: [1, 2, 3], radius_mm: 1}\n  - {name: R1, center_mm: [1, 2, 3], radius_mm: 1}",
+     "appears twice"),
+    ("rois:\n  - {name: 'a b', center_mm: [1, 2, 3], radius_mm: 1}", "must be letters"),
+    ("rois: [", "not valid YAML"),
+])
+def test_read_rois_errors_name_file_and_field(tmp_path, text, message):
+    path = _write(tmp_path, text, "my_rois.yaml")
+    with pytest.raises(InputError, match=rf"my_rois\.yaml.*{message}"):
+        read_rois(path)
+
+
+def test_missing_roi_file(tmp_path):
+    with pytest.raises(InputError, match="ROI file not found"):
+        read_rois(tmp_path / "absent.yaml")
+
+
+def test_read_curation_full(tmp_path):
+    path = _write(tmp_path, """
+tolerance_mm: 0.25
+remove_clusters: [[1, 2, 3], [4, 5, 6]]
+remove_edges: [[[0, 0, 0], [1, 1, 1]]]
+crop:
+  box: {min: [-1, -1, -1], max: [1, 1, 1]}
+  planes: [{point: [0, 0, 0], normal: [0, 0, 1]}]
+""")
+    cur = read_curation(path)
+    assert cur.tolerance_mm == 0.25
+    np.testing.assert_array_equal(cur.remove_clusters, [[1, 2, 3], [4, 5, 6]])
+    np.testing.assert_array_equal(cur.remove_edges, [[[0, 0, 0], [1, 1, 1]]])
+    np.testing.assert_array_equal(cur.crop_box, [[-1, -1, -1], [1, 1, 1]])
+    np.testing.assert_array_equal(cur.crop_planes, [[[0, 0, 0], [0, 0, 1]]])
+    assert cur.source == str(path)
+
+
+def test_empty_curation_file_is_no_edit(tmp_path):
+    cur = read_curation(_write(tmp_path, ""))
+    assert cur.remove_clusters.shape == (0, 3) and cur.crop_box is None
+
+
+@pytest.mark.parametrize("text, message", [
+    ("remove_cluster: [[1, 2, 3]]", "unknown keys"),
+    ("remove_clusters: [[1, 2]]", r"remove_clusters\[0\] must be a list of 3"),
+    ("remove_edges: [[[1, 2, 3]]]", r"remove_edges\[0\] must be a pair"),
+    ("crop: {box: {min: [1, 1, 1], max: [0, 2, 2]}}", "min must be below"),
+    ("crop: {planes: [{point: [0, 0, 0], normal: [0, 0, 0]}]}", "normal must be non-zero"),
+    ("tolerance_mm: 0", "tolerance_mm must be a positive"),
+])
+def test_read_curation_errors(tmp_path, text, message):
+    path = _write(tmp_path, text, "trial_a.yaml")
+    with pytest.raises(InputError, match=rf"trial_a\.yaml.*{message}"):
+        read_curation(path)

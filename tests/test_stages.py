@@ -1,0 +1,146 @@
+"""The analysis chain through the stage functions, checked against the example's closed form."""
+
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from vessel4d import metrics, stages
+from vessel4d.cli import analyze
+from vessel4d.errors import InputError
+from vessel4d.examples import tube_displacement
+from vessel4d.io import read_artifact
+
+ARTIFACTS = ("trajectories.h5", "clusters.h5", "graph.h5", "graph_curated.h5", "tracks.h5",
+             "metrics.h5", "metrics.csv", "summary.csv")
+
+
+def _rois(tmp_path):
+    path = tmp_path / "rois.yaml"
+    path.write_text("""
+rois:
+  - {name: R1, label: centre, center_mm: [0, 0, 0], radius_mm: 3}
+  - {name: R2, label: flank, center_mm: [-8, 0, 0], radius_mm: 3}
+""")
+    return path
+
+
+def _run(tmp_path, npy, *, curation=None, name="run"):
+    out = tmp_path / name
+    stages.import_trajectories(npy, out / "trajectories.h5", source_format="npy-xyzrgb", fps=20)
+    analyze(out / "trajectories.h5", _rois(tmp_path), out, curation=curation)
+    return out
+
+
+def test_pull_chain_matches_closed_form(tmp_path, tube_npy):
+    out = _run(tmp_path, tube_npy)
+    tracks = read_artifact(out / "tracks.h5", "tracks")
+    result = read_artifact(out / "metrics.h5", "metrics")
+    rest = tracks["raw/vertices"][0]
+    edges = tracks["edges"]
+    n_frames = len(tracks["time_s"])
+    # Ground truth: the same graph moved by the example's closed-form displacement field.
+    gt = np.stack([rest + tube_displacement(rest, f, condition="pull", magnitude_mm=2.0,
+                                            length_mm=36.0)
+                   for f in np.linspace(0, 1, n_frames)])
+    gt_stress = metrics.neo_hookean_stress(metrics.edge_stretch(gt, edges))
+    for k, roi_name in enumerate(result["roi_names"]):
+        members = np.flatnonzero(result["roi_membership"][k])
+        gt_disp = metrics.roi_displacement(gt, members)
+        gt_s = metrics.roi_stress(gt_stress, edges, members)
+        for variant in ("raw", "scf"):
+            disp = result[f"{variant}/displacement_median_mm"][k]
+            # centroid noise is ~0.01 mm / sqrt(14) per vertex
+            np.testing.assert_allclose(disp, gt_disp, atol=0.02, err_msg=f"{roi_name} {variant}")
+            stress = result[f"{variant}/stress_median_mpa"][k]
+            np.testing.assert_allclose(stress[-1], gt_s[-1], atol=0.003, err_msg=roi_name)
+    r1_gt = metrics.roi_displacement(gt, np.flatnonzero(result["roi_membership"][0]))
+    assert result["scf/max_median_displacement_mm"][0] == pytest.approx(r1_gt.max(), abs=0.02)
+    assert result.attrs["peak_frame"] == n_frames - 1
+    assert result.attrs["primary_variant"] == "scf"
+
+
+def test_bulk_translation_gives_motion_and_near_zero_stress(tmp_path):
+    npy = tmp_path / "bulk.npy"
+    stages.make_example(npy, condition="bulk", magnitude_mm=14.0, n_frames=6)
+    out = _run(tmp_path, npy)
+    result = read_artifact(out / "metrics.h5", "metrics")
+    np.testing.assert_allclose(result["scf/max_median_displacement_mm"], 14.0, atol=0.01)
+    np.testing.assert_allclose(result["scf/displacement_median_mm"][:, 1], 14.0 / 5, atol=0.01)
+    # only reconstruction jitter is left: |sigma| far below the pull's ~0.01 MPa
+    assert np.median(np.abs(result["scf/edge_stress_mpa"][-1])) < 0.002
+
+
+def test_tables_agree_with_the_artifact(tmp_path, tube_npy):
+    out = _run(tmp_path, tube_npy)
+    result = read_artifact(out / "metrics.h5", "metrics")
+    table = pd.read_csv(out / "metrics.csv")
+    summary = pd.read_csv(out / "summary.csv")
+    assert list(table.columns) == ["roi", "frame", "time_s", "displacement_median_mm",
+                                   "stress_median_mpa"]
+    assert list(summary.columns[:5]) == ["roi", "max_median_displacement_mm",
+                                         "displacement_peak_frame", "max_median_stress_mpa",
+                                         "stress_peak_frame"]
+    assert list(summary["roi"]) == ["R1", "R2", "whole_vessel"]
+    r1 = table[table.roi == "R1"]
+    np.testing.assert_allclose(r1["displacement_median_mm"], result["scf/displacement_median_mm"][0],
+                               rtol=1e-8)
+    np.testing.assert_allclose(r1["time_s"], np.arange(len(r1)) / 20.0)
+    whole = table[table.roi == "whole_vessel"]["displacement_median_mm"].to_numpy()
+    assert summary.set_index("roi").loc["whole_vessel", "displacement_peak_frame"] == \
+        int(np.argmax(whole)) == result.attrs["peak_frame"]
+    np.testing.assert_allclose(summary["max_median_stress_mpa"][:2], result["scf/max_median_stress_mpa"],
+                               rtol=1e-8)
+
+
+def test_chain_is_deterministic_byte_for_byte(tmp_path, tube_npy):
+    first = _run(tmp_path, tube_npy, name="a")
+    second = _run(tmp_path, tube_npy, name="b")
+    for name in ARTIFACTS:
+        a = hashlib.sha256((first / name).read_bytes()).hexdigest()
+        b = hashlib.sha256((second / name).read_bytes()).hexdigest()
+        assert a == b, name
+
+
+def test_xyzrgb_source_skips_and_records_filters(tmp_path, tube_npy):
+    out = _run(tmp_path, tube_npy)
+    clusters = read_artifact(out / "clusters.h5", "clusters")
+    assert clusters.attrs["filters_skipped"] == '["min_radius_mm","min_opacity"]'
+    assert clusters.attrs["filters_applied"] == '["min_rgb_std"]'
+    # grey wall primitives (last block of the example before floaters) are filtered out
+    assert 0 < clusters["keep"].sum() < len(clusters["keep"])
+
+
+def test_curation_is_applied_once_and_locked(tmp_path, tube_npy):
+    plain = _run(tmp_path, tube_npy, name="plain")
+    graph = read_artifact(plain / "graph.h5", "graph")
+    rest, edges = graph["rest_positions"], graph["edges"]
+    target = rest[5]
+    edge = edges[np.flatnonzero((edges != 5).all(axis=1))[0]]
+    curation = tmp_path / "cur.yaml"
+    curation.write_text(
+        f"remove_clusters: [{target.tolist()}]\n"
+        f"remove_edges: [[{rest[edge[1]].tolist()}, {rest[edge[0]].tolist()}]]\n"
+        "crop:\n  planes: [{point: [-15, 0, 0], normal: [1, 0, 0]}]\n")
+    out = _run(tmp_path, tube_npy, curation=curation, name="curated")
+    curated = read_artifact(out / "graph_curated.h5", "graph")
+    expected_kept = (rest[:, 0] >= -15) & (np.arange(len(rest)) != 5)
+    np.testing.assert_array_equal(curated["cluster_ids"], graph["cluster_ids"][expected_kept])
+    tracks = read_artifact(out / "tracks.h5", "tracks")
+    assert tracks["raw/vertices"].shape[1] == expected_kept.sum()
+    np.testing.assert_array_equal(tracks["edges"], curated["edges"])
+    assert curated.attrs["curated"]
+    assert "curation" in curated.inputs
+
+
+def test_roi_outside_vessel_is_a_clear_error_and_writes_nothing(tmp_path, tube_npy):
+    out = _run(tmp_path, tube_npy)
+    far = tmp_path / "far.yaml"
+    far.write_text("rois:\n  - {name: R9, center_mm: [0, 40, 0], radius_mm: 2}\n")
+    with pytest.raises(InputError, match=r"far\.yaml: ROI 'R9'.*contains no graph vertex"):
+        stages.compute_metrics(out / "tracks.h5", far, tmp_path / "m.h5", tmp_path / "m.csv",
+                               tmp_path / "s.csv")
+    assert not any((tmp_path / n).exists() for n in ("m.h5", "m.csv", "s.csv"))
