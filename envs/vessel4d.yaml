@@ -1,5 +1,6 @@
 # Conda environment for every rule (snakemake --use-conda). The package itself is
-# installed from this repository into it.
+# installed from this repository into it. (Not exercised in CI: the project machines
+# reach PyPI but not conda-forge; the README set-up with pip is the tested path.)
 channels:
   - conda-forge
   - nodefaults

@@ -62,11 +62,9 @@ def curation_input(wildcards):
     return [] if value is None or pd.isna(value) else [value]
 
 
-TRIAL_DIR = "results/trials/{trial}"
-LOG_DIR = "results/logs/{trial}"
 
 ALL_OUTPUTS = [
-    *expand(TRIAL_DIR + "/summary.csv", trial=TRIALS.index),
-    *expand(TRIAL_DIR + "/metrics.csv", trial=TRIALS.index),
+    *expand("results/trials/{trial}/summary.csv", trial=TRIALS.index),
+    *expand("results/trials/{trial}/metrics.csv", trial=TRIALS.index),
     "results/study_summary.csv",
 ]

@@ -3,15 +3,15 @@
 
 rule cluster:
     input:
-        trajectories=TRIAL_DIR + "/trajectories.h5",
+        trajectories="results/trials/{trial}/trajectories.h5",
     output:
-        clusters=TRIAL_DIR + "/clusters.h5",
+        clusters="results/trials/{trial}/clusters.h5",
     params:
         options={**config["filter"], **config["cluster"]},
         trial="{trial}",
         code=stage_digest("cluster"),
     log:
-        LOG_DIR + "/cluster.log",
+        "results/logs/{trial}/cluster.log",
     benchmark:
         "results/benchmarks/{trial}/cluster.tsv"
     conda:
@@ -22,16 +22,16 @@ rule cluster:
 
 rule build_graph:
     input:
-        trajectories=TRIAL_DIR + "/trajectories.h5",
-        clusters=TRIAL_DIR + "/clusters.h5",
+        trajectories="results/trials/{trial}/trajectories.h5",
+        clusters="results/trials/{trial}/clusters.h5",
     output:
-        graph=TRIAL_DIR + "/graph.h5",
+        graph="results/trials/{trial}/graph.h5",
     params:
         options=config["graph"],
         trial="{trial}",
         code=stage_digest("graph"),
     log:
-        LOG_DIR + "/graph.log",
+        "results/logs/{trial}/graph.log",
     conda:
         "../envs/vessel4d.yaml"
     script:
@@ -40,15 +40,15 @@ rule build_graph:
 
 rule curate:
     input:
-        graph=TRIAL_DIR + "/graph.h5",
+        graph="results/trials/{trial}/graph.h5",
         curation=curation_input,
     output:
-        graph=TRIAL_DIR + "/graph_curated.h5",
+        graph="results/trials/{trial}/graph_curated.h5",
     params:
         trial="{trial}",
         code=stage_digest("curate"),
     log:
-        LOG_DIR + "/curate.log",
+        "results/logs/{trial}/curate.log",
     conda:
         "../envs/vessel4d.yaml"
     script:
@@ -57,17 +57,17 @@ rule curate:
 
 rule track:
     input:
-        trajectories=TRIAL_DIR + "/trajectories.h5",
-        clusters=TRIAL_DIR + "/clusters.h5",
-        graph=TRIAL_DIR + "/graph_curated.h5",
+        trajectories="results/trials/{trial}/trajectories.h5",
+        clusters="results/trials/{trial}/clusters.h5",
+        graph="results/trials/{trial}/graph_curated.h5",
     output:
-        tracks=TRIAL_DIR + "/tracks.h5",
+        tracks="results/trials/{trial}/tracks.h5",
     params:
         options=config["coherence"],
         trial="{trial}",
         code=stage_digest("track"),
     log:
-        LOG_DIR + "/track.log",
+        "results/logs/{trial}/track.log",
     benchmark:
         "results/benchmarks/{trial}/track.tsv"
     conda:

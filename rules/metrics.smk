@@ -3,13 +3,13 @@
 
 rule metrics:
     input:
-        tracks=TRIAL_DIR + "/tracks.h5",
+        tracks="results/trials/{trial}/tracks.h5",
         rois=trial_field("rois"),
     output:
-        metrics=TRIAL_DIR + "/metrics.h5",
-        table=TRIAL_DIR + "/metrics.csv",
+        metrics="results/trials/{trial}/metrics.h5",
+        table="results/trials/{trial}/metrics.csv",
         summary=report(
-            TRIAL_DIR + "/summary.csv",
+            "results/trials/{trial}/summary.csv",
             caption="../workflow/report/summary.rst",
             category="ROI metrics",
             subcategory="{trial}",
@@ -19,7 +19,7 @@ rule metrics:
         trial="{trial}",
         code=stage_digest("metrics"),
     log:
-        LOG_DIR + "/metrics.log",
+        "results/logs/{trial}/metrics.log",
     conda:
         "../envs/vessel4d.yaml"
     script:
@@ -28,7 +28,7 @@ rule metrics:
 
 rule study_summary:
     input:
-        summaries=expand(TRIAL_DIR + "/summary.csv", trial=TRIALS.index),
+        summaries=expand("results/trials/{trial}/summary.csv", trial=TRIALS.index),
     output:
         summary=report(
             "results/study_summary.csv",

@@ -6,7 +6,7 @@ rule import_trajectories:
     input:
         source=trial_field("source"),
     output:
-        trajectories=TRIAL_DIR + "/trajectories.h5",
+        trajectories="results/trials/{trial}/trajectories.h5",
     params:
         options=lambda wildcards: dict(
             source_format=TRIALS.loc[wildcards.trial, "source_format"],
@@ -16,7 +16,7 @@ rule import_trajectories:
         trial="{trial}",
         code=stage_digest("import"),
     log:
-        LOG_DIR + "/import.log",
+        "results/logs/{trial}/import.log",
     conda:
         "../envs/vessel4d.yaml"
     script:

@@ -285,3 +285,18 @@ def test_input_validation():
         spatial_coherence_filter(vertices, edges, present=present[:, :-1])
     with pytest.raises(ValueError):
         spatial_coherence_filter(vertices, edges, iterations=-1)
+
+
+@pytest.mark.parametrize("frames_per_chunk", [1, 2, 3])
+def test_result_independent_of_internal_frame_chunking(monkeypatch, frames_per_chunk):
+    # Long sequences are processed in blocks of frames; the block size must not
+    # change the result. (If the internal knob is renamed, this still checks the
+    # reference on a longer sequence.)
+    import vessel4d.graph.coherence as coherence
+
+    vertices, edges, present = random_graph_case(seed=8, T=7)
+    monkeypatch.setattr(coherence, "_EDGE_FRAMES_PER_CHUNK", frames_per_chunk * len(edges),
+                        raising=False)
+    got = spatial_coherence_filter(vertices, edges, present=present, iterations=2)
+    expected = reference_scf(vertices, edges, present=present, iterations=2)
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12)

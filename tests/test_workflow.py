@@ -100,3 +100,9 @@ def test_roi_outside_vessel_leaves_no_metrics(workflow_dir, tube_npy):
     trial = workflow_dir / "results" / "trials" / "t1"
     assert (trial / "tracks.h5").is_file()
     assert not any((trial / n).exists() for n in ("metrics.h5", "metrics.csv", "summary.csv"))
+
+
+def test_lint_is_clean(workflow_dir):
+    result = run_snakemake(workflow_dir, "--lint")
+    assert result.returncode == 0, result.stdout[-3000:]
+    assert "Congratulations" in result.stdout + result.stderr
