@@ -135,6 +135,12 @@ def test_hand_case_tall_bipyramid():
     assert [tuple(r) for r in delaunay_edges(points).tolist()] == [(0, 1), (0, 2), (1, 2)]
     # gamma = 1: threshold = a + (2/3 + sqrt(2)/3)(b - a) > b: everything survives
     assert [tuple(r) for r in delaunay_edges(points, gamma=1.0).tolist()] == expected_cand
+    # gamma = 0.85 discriminates unique from per-tetrahedron statistics: over the
+    # unique pairs threshold = a + 1.067 (b - a) > b (all kept), whereas counting the
+    # shared triangle edges twice would give a + 0.925 (b - a) < b (triangle only).
+    res85 = prune_edges(points, cand, gamma=0.85)
+    assert res85.threshold_mm == pytest.approx(mean + 0.85 * std, rel=1e-12)
+    assert [tuple(r) for r in delaunay_edges(points, gamma=0.85).tolist()] == expected_cand
 
 
 def test_hand_case_flat_bipyramid():
