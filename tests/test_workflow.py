@@ -106,3 +106,40 @@ def test_lint_is_clean(workflow_dir):
     result = run_snakemake(workflow_dir, "--lint")
     assert result.returncode == 0, result.stdout[-3000:]
     assert "Congratulations" in result.stdout + result.stderr
+
+
+def test_ply_folder_and_trajectories_sources_agree_with_npy(workflow_dir, tube_npy):
+    """The same primitives as 4DGS PLY frames (in metres) and as our own artifact."""
+    from test_importers import write_ply
+
+    from vessel4d.io import write_artifact
+    from vessel4d.io.importers import import_npy_xyzrgb
+
+    array = np.load(tube_npy)
+    folder = workflow_dir / "ply_export"
+    folder.mkdir()
+    n = array.shape[1]
+    for t, frame in enumerate(array):
+        props = {"x": frame[:, 0] / 1000, "y": frame[:, 1] / 1000, "z": frame[:, 2] / 1000}
+        for c in range(3):
+            props[f"f_dc_{c}"] = (frame[:, 3 + c] - 0.5) / 0.28209479177387814
+        props["opacity"] = np.full(n, 2.0)            # sigmoid -> 0.88
+        for c in range(3):
+            props[f"scale_{c}"] = np.full(n, np.log(1e-4))  # 0.1 mm after unit conversion
+        write_ply(folder / f"time_{t:05d}.ply", props)
+    h5 = workflow_dir / "export.h5"
+    write_artifact(h5, "trajectories", import_npy_xyzrgb(tube_npy, fps=20),
+                   attrs={"source_format": "npy-xyzrgb"})
+    rows = [["npy", "pull", tube_npy, "npy-xyzrgb", 1.0, 20, "resources/rois/tube.yaml", ""],
+            ["ply", "pull", "ply_export", "ply-4dgs", 1000.0, 20, "resources/rois/tube.yaml", ""],
+            ["h5", "pull", "export.h5", "trajectories-h5", 1.0, "", "resources/rois/tube.yaml", ""]]
+    result = run_snakemake(workflow_dir, "--config", _sheet(workflow_dir, rows))
+    assert result.returncode == 0, result.stderr[-3000:]
+    summaries = {name: pd.read_csv(workflow_dir / "results" / "trials" / name / "summary.csv")
+                 for name in ("npy", "ply", "h5")}
+    for name in ("ply", "h5"):
+        for column in ("max_median_displacement_mm", "max_median_stress_mpa"):
+            np.testing.assert_allclose(summaries[name][column], summaries["npy"][column],
+                                       rtol=1e-4, atol=1e-6, err_msg=f"{name} {column}")
+    cluster_log = (workflow_dir / "results" / "logs" / "ply" / "cluster.log").read_text()
+    assert "skipped" not in cluster_log  # PLY carries opacity and scales
