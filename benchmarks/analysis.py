@@ -50,6 +50,7 @@ BEAD_HUES = np.array([       # reddish bead colours (RGB)
 ])
 COLOR_NOISE = 0.01
 EPS_MM = 0.7                 # DBSCAN eps (paper)
+ROI_RADIUS_MM = 5.0
 
 
 def build_input(n_primitives: int, n_frames: int, n_clusters: int, seed: int) -> dict:
@@ -183,16 +184,16 @@ def run_chain(data: dict, timings: dict | None = None) -> dict:
     stretch = timed("edge_stretch", metrics.edge_stretch, filtered, edges)
     stress = timed("neo_hookean_stress", metrics.neo_hookean_stress, stretch)
 
+    # Five 5 mm spheres: at the pull and at four beads spread along the tubes.
+    centres = data["centres"]
+    picks = [data["pull_centre"]] + [centres[i] for i in
+                                     np.linspace(0, len(centres) - 1, 4).astype(int)]
+
     def rois():
         rest = filtered[0]
-        centres = data["centres"]
-        picks = [data["pull_centre"]] + [centres[i] for i in
-                                         np.linspace(0, len(centres) - 1, 4).astype(int)]
         out = []
         for centre in picks:
-            # Snap to the nearest vertex so the ROI is on the wall.
-            centre = rest[np.argmin(np.linalg.norm(rest - centre, axis=1))]
-            roi = metrics.sphere_roi(rest, centre, 5.0)
+            roi = metrics.sphere_roi(rest, centre, ROI_RADIUS_MM)
             d = metrics.roi_displacement(filtered, roi)
             s = metrics.roi_stress(stress, edges, roi)
             out.append((roi.size, metrics.max_median(d), metrics.max_median(s)))
@@ -240,9 +241,12 @@ def main(argv=None) -> int:
           f"max bead offset {data['max_bead_offset_mm']:.3f} mm, eps {EPS_MM} mm; "
           f"built in {time.perf_counter() - t0:.2f} s")
 
+    # One untimed run first (imports, thread pools, first-touch of allocations), as
+    # the floor is also timed warm (best of 3).
+    result = run_chain(data)
     timings: dict[str, float] = {}
     for _ in range(max(1, args.repeat)):
-        result = run_chain(data, timings)
+        run_chain(data, timings)
     n_found = result["n_clusters"]
     n_noise = int(((result["labels"] < 0)).sum())
     print(f"clusters found: {n_found} (intended {args.clusters}, "

@@ -9,6 +9,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from vessel4d.geometry import edge_lengths
+
+# Frames x edges per block in edge_stretch (keeps temporaries in cache; results do
+# not depend on it).
+_EDGE_FRAMES_PER_BLOCK = 131_072
+
 
 def edge_stretch(vertices: np.ndarray, edges: np.ndarray) -> np.ndarray:
     """Edge stretch ``lambda_e(t) = l_e(t) / l_e(0)``.
@@ -33,12 +39,19 @@ def edge_stretch(vertices: np.ndarray, edges: np.ndarray) -> np.ndarray:
     edges = np.asarray(edges, dtype=np.int64)
     if x.ndim != 3 or x.shape[2] != 3:
         raise ValueError(f"vertices must be (T, K, 3), got {x.shape}")
-    lengths = np.linalg.norm(x[:, edges[:, 0]] - x[:, edges[:, 1]], axis=-1)
-    rest = lengths[0]
+    i, j = edges[:, 0], edges[:, 1]
+    n_frames = len(x)
+    stretch = np.empty((n_frames, len(edges)))
+    rest = edge_lengths(x[:1], i, j)[0]
     if np.any(rest <= 0):
         bad = np.flatnonzero(rest <= 0)[:5].tolist()
         raise ValueError(f"edges {bad} have zero length at t = 0")
-    return lengths / rest
+    # Blocks of frames keep the (frames, E, 3) temporaries in cache.
+    block = max(1, _EDGE_FRAMES_PER_BLOCK // max(1, len(edges)))
+    for start in range(0, n_frames, block):
+        stop = min(start + block, n_frames)
+        np.divide(edge_lengths(x[start:stop], i, j), rest, out=stretch[start:stop])
+    return stretch
 
 
 def shear_modulus(youngs_modulus_mpa: float = 1.15, poisson_ratio: float = 0.5) -> float:

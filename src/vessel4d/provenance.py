@@ -22,8 +22,8 @@ STAGE_MODULES: dict[str, tuple[str, ...]] = {
     "cluster": ("vessel4d.graph.filtering", "vessel4d.graph.clustering"),
     "graph": ("vessel4d.graph.tracking", "vessel4d.graph.delaunay"),
     "curate": ("vessel4d.graph.curation", "vessel4d.io.regions"),
-    "track": ("vessel4d.graph.tracking", "vessel4d.graph.coherence"),
-    "metrics": ("vessel4d.metrics", "vessel4d.io.regions"),
+    "track": ("vessel4d.graph.tracking", "vessel4d.graph.coherence", "vessel4d.geometry"),
+    "metrics": ("vessel4d.metrics", "vessel4d.geometry", "vessel4d.io.regions"),
     "study": (),
 }
 

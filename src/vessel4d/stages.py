@@ -284,8 +284,8 @@ def compute_metrics(
     }
     for variant in VARIANTS:
         vertices = tr[f"{variant}/vertices"]
-        stress = metrics.neo_hookean_stress(metrics.edge_stretch(vertices, edges),
-                                            youngs_modulus_mpa=youngs_modulus_mpa,
+        stretch = metrics.edge_stretch(vertices, edges)
+        stress = metrics.neo_hookean_stress(stretch, youngs_modulus_mpa=youngs_modulus_mpa,
                                             poisson_ratio=poisson_ratio)
         disp = np.stack([metrics.roi_displacement(vertices, m, name=r.name)
                          for r, m in zip(rois, members)])
@@ -296,7 +296,7 @@ def compute_metrics(
         vertex_disp = metrics.vertex_displacement(vertices)
         data.update({
             f"{variant}/vertex_displacement_mm": vertex_disp,
-            f"{variant}/edge_stretch": metrics.edge_stretch(vertices, edges),
+            f"{variant}/edge_stretch": stretch,
             f"{variant}/edge_stress_mpa": stress,
             f"{variant}/displacement_median_mm": disp,
             f"{variant}/stress_median_mpa": roi_s,

@@ -9,9 +9,13 @@ exceeds ``tau = kappa * s`` (``s`` a per-frame MAD scale) being down-weighted.
 from __future__ import annotations
 
 import numpy as np
+from scipy import sparse
 
-# Bound on frames x edges processed at once, to keep memory flat on long sequences.
-_EDGE_FRAMES_PER_CHUNK = 4_000_000
+from vessel4d.geometry import edge_lengths
+
+# Bound on frames x edges processed at once: keeps memory flat on long sequences and
+# the per-block temporaries in cache (the result does not depend on it).
+_EDGE_FRAMES_PER_CHUNK = 65_536
 
 
 def spatial_coherence_filter(
@@ -81,47 +85,106 @@ def spatial_coherence_filter(
         raise ValueError(f"present must be ({n_frames}, {n_vertices}), got {present.shape}")
 
     out = x.copy()
-    if iterations == 0 or len(edges) == 0:
+    if iterations == 0 or len(edges) == 0 or n_frames < 2:
         return out
     degree = np.bincount(edges.ravel(), minlength=n_vertices)
     chunk = max(1, _EDGE_FRAMES_PER_CHUNK // len(edges))
+    plan = _Plan(edges, n_vertices, min(chunk, n_frames - 1))
     for start in range(1, n_frames, chunk):
         stop = min(start + chunk, n_frames)
         update = present[start:stop] & (degree > 0)
         u = x[start:stop] - x[0]
-        u_filtered = _filter_chunk(u, edges, update, alpha, kappa, iterations, robust, eps)
+        u_filtered = _filter_chunk(u, plan, update, alpha, kappa, iterations, robust, eps)
         out[start:stop] = np.where(update[..., None], x[0] + u_filtered, x[start:stop])
     return out
 
 
-def _edge_residuals(u: np.ndarray, edges: np.ndarray) -> np.ndarray:
-    return np.linalg.norm(u[:, edges[:, 0]] - u[:, edges[:, 1]], axis=-1)
+class _Plan:
+    """Index structures shared by all frame blocks of one call.
+
+    The neighbour sums of Eq. 6 for a block of frames are one sparse product: a
+    block-diagonal (frames x K, frames x K) matrix whose row (t, k) holds the weight
+    of each edge at k in frame t, in the column of the neighbour. Row k lists the
+    edges with i_e = k (neighbour j_e) and then those with j_e = k (neighbour i_e),
+    each in ascending edge order: the terms and summation order of a scatter-add
+    over ``[i..., j...]``.
+    """
+
+    def __init__(self, edges, n_vertices, max_frames):
+        i, j = edges[:, 0], edges[:, 1]
+        n_edges = len(edges)
+        self.i, self.j, self.n_vertices, self.n_edges = i, j, n_vertices, n_edges
+        rows = np.concatenate([i, j])
+        order = np.argsort(rows, kind="stable")
+        # Per row entry: which edge supplies the weight, and which vertex the value.
+        self.weight_edge = order % n_edges
+        neighbour = np.concatenate([j, i])[order]
+        row_start = np.zeros(n_vertices + 1, dtype=np.int64)
+        np.cumsum(np.bincount(rows, minlength=n_vertices), out=row_start[1:])
+        nnz = 2 * n_edges
+        largest = max(max_frames * n_vertices, max_frames * nnz)
+        index_dtype = np.int32 if largest < 2**31 - 1 else np.int64
+        frames = np.arange(max_frames)
+        self.indices = (frames[:, None] * n_vertices + neighbour).astype(index_dtype).ravel()
+        self.indptr = np.append((frames[:, None] * nnz + row_start[:-1]).ravel(),
+                                max_frames * nnz).astype(index_dtype)
+
+    def residuals(self, u):
+        """``||u_i - u_j||`` per frame and edge, (frames, E), for u of shape (frames, K, 3)."""
+        return edge_lengths(u, self.i, self.j)
+
+    def neighbour_sums(self, weights, u):
+        """Weighted neighbour sums (frames, K, 3) and weight sums (frames, K)."""
+        n_frames = len(u)
+        nnz = 2 * self.n_edges
+        size = n_frames * self.n_vertices
+        data = np.take(weights, self.weight_edge, axis=1).ravel()
+        matrix = sparse.csr_matrix(
+            (data, self.indices[: n_frames * nnz], self.indptr[: size + 1]),
+            shape=(size, size))
+        values = np.empty((n_frames, self.n_vertices, 4))
+        values[..., :3] = u
+        values[..., 3] = 1.0
+        sums = (matrix @ values.reshape(size, 4)).reshape(n_frames, self.n_vertices, 4)
+        return sums[..., :3], sums[..., 3]
 
 
-def _filter_chunk(u, edges, update, alpha, kappa, iterations, robust, eps):
-    n_frames, n_vertices, _ = u.shape
-    i, j = edges[:, 0], edges[:, 1]
-    residuals = _edge_residuals(u, edges)
-    scale = np.median(np.abs(residuals - np.median(residuals, axis=1, keepdims=True)),
-                      axis=1) + eps
+def _median_rows(a, overwrite=False):
+    """``np.median(a, axis=1)`` for a 2-D float array (same values, NaN rows give NaN).
+
+    np.median partitions at several indices at once (one of them only to detect
+    NaN), which misses NumPy's fast single-index selection; this selects the upper
+    middle element alone and takes the lower one, for even sizes, as the maximum of
+    the part below it.
+    """
+    part = a if overwrite else a.copy()
+    n = part.shape[1]
+    half = n // 2
+    part.partition(half, axis=1)
+    upper = part[:, half]
+    if n % 2:
+        median = upper.copy()
+    else:
+        median = (part[:, :half].max(axis=1) + upper) / 2.0
+    median[np.isnan(part).any(axis=1)] = np.nan
+    return median
+
+
+def _filter_chunk(u, plan, update, alpha, kappa, iterations, robust, eps):
+    residuals = plan.residuals(u)
+    median = _median_rows(residuals)
+    deviation = np.abs(residuals - median[:, None])
+    scale = _median_rows(deviation, overwrite=True) + eps
     tau = (kappa * scale)[:, None]
-    # Flattened (frame, vertex) targets for both directions of every edge.
-    frame_offset = (np.arange(n_frames) * n_vertices)[:, None]
-    targets = np.concatenate([i + frame_offset, j + frame_offset], axis=1).ravel()
-    size = n_frames * n_vertices
+    update = update[..., None]
     for iteration in range(iterations):
         if iteration:
-            residuals = _edge_residuals(u, edges)
+            residuals = plan.residuals(u)
         if robust:
             weights = np.where(residuals <= tau, 1.0, tau / (residuals + eps))
         else:
             weights = np.ones_like(residuals)
-        weights2 = np.concatenate([weights, weights], axis=1).ravel()
-        denominator = np.bincount(targets, weights=weights2, minlength=size)
-        neighbour_mean = np.empty_like(u)
-        for c in range(3):
-            sources = np.concatenate([u[:, j, c], u[:, i, c]], axis=1).ravel()
-            numerator = np.bincount(targets, weights=weights2 * sources, minlength=size)
-            neighbour_mean[..., c] = (numerator / (denominator + eps)).reshape(n_frames, n_vertices)
-        u = np.where(update[..., None], (1 - alpha) * u + alpha * neighbour_mean, u)
+        numerator, denominator = plan.neighbour_sums(weights, u)
+        neighbour_mean = numerator / (denominator + eps)[..., None]
+        u = np.where(update, (1 - alpha) * u + alpha * neighbour_mean, u)
     return u

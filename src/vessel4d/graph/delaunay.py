@@ -44,8 +44,9 @@ def delaunay_candidates(points_mm: np.ndarray) -> np.ndarray:
             f"3D Delaunay failed: the {len(points)} points are degenerate "
             f"(coplanar or duplicated?): {first_line}"
         ) from None
-    pairs = np.sort(simplices[:, _TET_PAIRS].reshape(-1, 2), axis=1).astype(np.int64)
-    codes = np.unique(pairs[:, 0] * len(points) + pairs[:, 1])
+    pairs = simplices[:, _TET_PAIRS].reshape(-1, 2).astype(np.int64)
+    low, high = np.minimum(pairs[:, 0], pairs[:, 1]), np.maximum(pairs[:, 0], pairs[:, 1])
+    codes = np.unique(low * len(points) + high)
     return np.stack(np.divmod(codes, len(points)), axis=1)
 
 

@@ -70,16 +70,22 @@ def track_clusters(
 
     vertices = np.empty((n_frames, n_clusters, 3), dtype=np.float64)
     present = np.ones((n_frames, n_clusters), dtype=bool)
+    frame_values = _FrameValues(positions)
     if valid is None:
         inverse_sizes = 1.0 / sizes
         for t in range(n_frames):
-            vertices[t] = (membership @ positions[t]) * inverse_sizes[:, None]
+            vertices[t] = (membership @ frame_values(t)) * inverse_sizes[:, None]
         return vertices, present
 
     valid = np.asarray(valid, dtype=bool)
     if valid.shape != (n_frames, n_points):
         raise ValueError(f"valid must be ({n_frames}, {n_points}), got {valid.shape}")
+    all_valid = valid.all(axis=1)
     for t in range(n_frames):
+        if all_valid[t]:
+            # Every member counts: counts == sizes and the frame needs no masking.
+            vertices[t] = (membership @ frame_values(t)) / sizes[:, None]
+            continue
         weights = valid[t].astype(np.float64)
         counts = membership @ weights
         # Invalid primitives may hold NaN; zero them rather than multiplying by 0.
@@ -95,7 +101,27 @@ def track_clusters(
     first = np.argmax(present, axis=0)
     absent0 = ~present[0]
     vertices[0, absent0] = vertices[first[absent0], np.flatnonzero(absent0)]
-    for t in range(1, n_frames):
+    for t in np.flatnonzero(~present[1:].all(axis=1)) + 1:
         gone = ~present[t]
         vertices[t, gone] = vertices[t - 1, gone]
     return vertices, present
+
+
+class _FrameValues:
+    """``positions[t]`` as the float64 array the sparse product would convert it to.
+
+    float32 frames are converted into one reused buffer instead of a fresh array per
+    frame (the conversion is exact, so the sums are unchanged); other dtypes are
+    passed through as they are.
+    """
+
+    def __init__(self, positions):
+        self.positions = positions
+        self.buffer = (np.empty(positions.shape[1:], dtype=np.float64)
+                       if positions.dtype == np.float32 else None)
+
+    def __call__(self, t):
+        if self.buffer is None:
+            return self.positions[t]
+        self.buffer[...] = self.positions[t]
+        return self.buffer
