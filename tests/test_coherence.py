@@ -12,6 +12,7 @@ import math
 import numpy as np
 import pytest
 
+from graphs import ring_grid_edges
 from vessel4d.graph import spatial_coherence_filter
 
 
@@ -99,19 +100,10 @@ def random_graph_case(seed: int = 0, T: int = 4, K: int = 12):
 
 
 def tube_case(n_rings: int = 8, per_ring: int = 12, radius: float = 2.0, pitch: float = 0.7):
-    pts, edges = [], set()
-    for r in range(n_rings):
-        for k in range(per_ring):
-            th = 2 * np.pi * k / per_ring + 0.2 * r
-            pts.append((radius * np.cos(th), radius * np.sin(th), pitch * r))
-            a = r * per_ring + k
-            b = r * per_ring + (k + 1) % per_ring
-            edges.add((min(a, b), max(a, b)))
-            if r + 1 < n_rings:
-                for dk in (0, 1):
-                    c = (r + 1) * per_ring + (k + dk) % per_ring
-                    edges.add((min(a, c), max(a, c)))
-    return np.asarray(pts), np.array(sorted(edges), dtype=np.int64)
+    pts = [(radius * np.cos(th), radius * np.sin(th), pitch * r)
+           for r in range(n_rings)
+           for th in 2 * np.pi * np.arange(per_ring) / per_ring + 0.2 * r]
+    return np.asarray(pts), ring_grid_edges(n_rings, per_ring)
 
 
 def smooth_field(x0: np.ndarray, t: float) -> np.ndarray:

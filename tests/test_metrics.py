@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from graphs import ring_grid_edges
 from vessel4d.metrics import (
     edge_stretch,
     max_median,
@@ -38,18 +39,8 @@ def tube_points(n_rings: int = 6, per_ring: int = 10, radius: float = 2.0, pitch
 
 
 def tube_edges(n_rings: int = 6, per_ring: int = 10) -> np.ndarray:
-    """Ring-grid graph: neighbours along a ring and to the next ring (i < j)."""
-    edges = set()
-    for r in range(n_rings):
-        for k in range(per_ring):
-            a = r * per_ring + k
-            b = r * per_ring + (k + 1) % per_ring
-            edges.add((min(a, b), max(a, b)))
-            if r + 1 < n_rings:
-                for dk in (0, 1):
-                    c = (r + 1) * per_ring + (k + dk) % per_ring
-                    edges.add((min(a, c), max(a, c)))
-    return np.array(sorted(edges), dtype=np.int64)
+    """Ring-grid graph matching :func:`tube_points`."""
+    return ring_grid_edges(n_rings, per_ring)
 
 
 def rotation(axis, angle: float) -> np.ndarray:
