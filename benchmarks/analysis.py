@@ -228,7 +228,7 @@ def main(argv=None) -> int:
     parser.add_argument("--frames", type=int, default=200)
     parser.add_argument("--clusters", type=int, default=2_500)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--repeat", type=int, default=1,
+    parser.add_argument("--repeat", type=int, default=3,
                         help="runs of the per-stage and end-to-end timings (best kept)")
     args = parser.parse_args(argv)
 
