@@ -13,7 +13,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 #: Dimensions whose length is fixed by definition.
-FIXED_DIM_SIZES = {"xyz": 3, "rgb": 3, "endpoint": 2, "quaternion": 4}
+FIXED_DIM_SIZES = {"xyz": 3, "rgb": 3, "endpoint": 2, "quaternion": 4, "corner": 3,
+                   "row": 3, "col": 3, "wh": 2}
 
 
 @dataclass(frozen=True)
@@ -28,7 +29,7 @@ class DatasetSpec:
         Allowed dimension names, one tuple per accepted layout (most datasets have
         exactly one; ``scales`` may be static or per frame).
     unit : str
-        ``mm``, ``s``, ``MPa`` or ``1`` (dimensionless).
+        ``mm``, ``s``, ``MPa``, ``px`` or ``1`` (dimensionless).
     dtype : str
         ``float32``, ``float64``, ``int32``, ``int64``, ``bool`` or ``str``.
     doc : str
@@ -196,8 +197,47 @@ METRICS = FormatSpec(
     },
 )
 
+SYNTHETIC_GT = FormatSpec(
+    name="synthetic-gt",
+    version="1.0.0",
+    doc="Ground truth of a synthetic trial: deforming phantom mesh, material surface samples, "
+        "beads, cameras and true silhouettes.",
+    datasets=(
+        _d("time_s", ("frame",), "s", "float64", "frame times (frame 0 undeformed)"),
+        _d("mesh/vertices", ("frame", "vertex", "xyz"), "mm", "float64",
+           "phantom surface mesh vertices per frame, world frame"),
+        _d("mesh/faces", ("face", "corner"), "1", "int32", "triangles (outward-facing)"),
+        _d("mesh/edges", ("edge", "endpoint"), "1", "int32", "unique mesh edges i < j"),
+        _d("surface/points", ("frame", "sample", "xyz"), "mm", "float64",
+           "dense area-uniform surface samples; the same material points in every frame"),
+        _d("surface/face_index", ("sample",), "1", "int32", "face of each surface sample"),
+        _d("surface/barycentric", ("sample", "corner"), "1", "float64",
+           "barycentric coordinates of each sample in its face"),
+        _d("beads/positions", ("frame", "bead", "xyz"), "mm", "float64",
+           "bead centres per frame (attached to material points of the surface)"),
+        _d("beads/colors", ("bead", "rgb"), "1", "float32", "bead albedo"),
+        _d("landmarks/names", ("landmark",), "1", "str", "anatomical landmark names"),
+        _d("landmarks/positions", ("landmark", "xyz"), "mm", "float64", "landmarks at rest"),
+        _d("cameras/names", ("camera",), "1", "str", "camera names"),
+        _d("cameras/K", ("camera", "row", "col"), "px", "float64", "intrinsic matrices"),
+        _d("cameras/R_cam_world", ("camera", "row", "col"), "1", "float64",
+           "world -> camera rotations (p_cam = R p_world + t)"),
+        _d("cameras/t_cam_world", ("camera", "xyz"), "mm", "float64", "world -> camera translations"),
+        _d("cameras/image_size", ("camera", "wh"), "px", "int32", "image width and height"),
+        _d("silhouettes", ("camera", "frame", "height", "width"), "1", "bool",
+           "true vessel silhouette (anti-aliased coverage >= 0.5) per view and frame"),
+    ),
+    attrs={
+        "condition": "bulk, pull, bench-cervical or bench-terminus",
+        "magnitude_mm": "nominal deformation magnitude (mm)",
+        "variant": "clean (black background) or benchtop (clutter, uneven light, noise)",
+        "synthetic": "always true: this trial is synthetic",
+        "deformation": "JSON description of the deformation field",
+    },
+)
+
 FORMATS: dict[str, FormatSpec] = {
-    spec.name: spec for spec in (TRAJECTORIES, CLUSTERS, GRAPH, TRACKS, METRICS)
+    spec.name: spec for spec in (TRAJECTORIES, CLUSTERS, GRAPH, TRACKS, METRICS, SYNTHETIC_GT)
 }
 
 
