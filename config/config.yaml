@@ -43,6 +43,24 @@ stress:
 metrics:
   primary_variant: scf
 
+# Synthetic ICA/MCA phantom trials (rows of the sheet with source_format "synthetic";
+# their condition is bulk, pull, bench-cervical or bench-terminus, magnitude_mm the
+# nominal displacement). CPU-sized defaults; the paper's rig at full resolution is
+# scale 1.0.
+synthetic:
+  n_frames: 20             # frame 0 undeformed, linear ramp to the last frame
+  scale: 0.2               # resolution scale of the 1360 px views (0.2 -> 272 px, f = 640 px)
+  seed: 0
+  rig: paper               # paper: the authors' measured nine-camera rig; ring: generic 5 + 4 rings
+  layout: cameras          # cameras: per-camera PNG folders; composite: 3 x 3 OBS-style video
+  variant: auto            # auto: benchtop-like clutter for bench-* conditions, else clean
+  bead_radius_mm: 0.35     # real beads ~0.15 mm; larger so they stay visible at scale 0.2
+  bead_spacing_mm: 1.2     # minimum distance between bead centres on the surface
+  n_surface_samples: 20000 # dense ground-truth surface samples (same material points each frame)
+  supersample: 3           # anti-aliasing: supersample x supersample rays per pixel
+  voxel_mm: 0.25           # marching-cubes voxel of the phantom surface
+  roi_radius_mm: 3.0       # radius of the R1..R5 ROI spheres
+
 # The bundled deforming-tube example (used by the default trial sheet).
 example:
   n_frames: 12

@@ -30,8 +30,9 @@ def read_trial_sheet(path):
         )
     # Empty cells are absent values; numeric columns become numbers for the schema.
     sheet = sheet.replace("", None)
-    for column in ("mm_per_unit", "fps"):
-        sheet[column] = sheet[column].map(number_or_text, na_action="ignore")
+    for column in ("mm_per_unit", "fps", "magnitude_mm"):
+        if column in sheet.columns:
+            sheet[column] = sheet[column].map(number_or_text, na_action="ignore")
     try:
         validate(sheet, "../workflow/schemas/trials.schema.yaml", set_default=False)
     except WorkflowError as exc:
@@ -43,6 +44,8 @@ def read_trial_sheet(path):
 
 
 TRIALS = read_trial_sheet(config["trials"])
+SYNTHETIC = TRIALS[TRIALS["source_format"] == "synthetic"]
+IMPORTED = TRIALS[TRIALS["source_format"] != "synthetic"]
 
 
 wildcard_constraints:
@@ -57,6 +60,21 @@ def optional_number(value):
     return None if pd.isna(value) else float(value)
 
 
+def synthetic_options(wildcards):
+    """SynthesisConfig fields of a synthetic trial: config section plus its sheet row."""
+    row = SYNTHETIC.loc[wildcards.trial]
+    options = dict(config["synthetic"])
+    variant = options.pop("variant")
+    magnitude = row.get("magnitude_mm")
+    return dict(
+        options,
+        condition=row["condition"],
+        magnitude_mm=optional_number(magnitude),
+        fps=optional_number(row["fps"]) or 20.0,
+        variant=None if variant == "auto" else variant,
+    )
+
+
 def curation_input(wildcards):
     value = TRIALS.loc[wildcards.trial, "curation"]
     return [] if value is None or pd.isna(value) else [value]
@@ -64,7 +82,10 @@ def curation_input(wildcards):
 
 
 ALL_OUTPUTS = [
-    *expand("results/trials/{trial}/summary.csv", trial=TRIALS.index),
-    *expand("results/trials/{trial}/metrics.csv", trial=TRIALS.index),
-    "results/study_summary.csv",
+    *expand("results/trials/{trial}/summary.csv", trial=IMPORTED.index),
+    *expand("results/trials/{trial}/metrics.csv", trial=IMPORTED.index),
+    *(["results/study_summary.csv"] if len(IMPORTED) else []),
+    *expand("results/synthetic/{trial}/gt.h5", trial=SYNTHETIC.index),
+    *expand("results/synthetic/{trial}/preview_views.png", trial=SYNTHETIC.index),
+    *expand("results/synthetic/{trial}/preview_deformation.png", trial=SYNTHETIC.index),
 ]

@@ -28,7 +28,7 @@ rule metrics:
 
 rule study_summary:
     input:
-        summaries=expand("results/trials/{trial}/summary.csv", trial=TRIALS.index),
+        summaries=expand("results/trials/{trial}/summary.csv", trial=IMPORTED.index),
     output:
         summary=report(
             "results/study_summary.csv",
@@ -36,8 +36,8 @@ rule study_summary:
             category="Study",
         ),
     params:
-        trials=list(TRIALS.index),
-        conditions=list(TRIALS["condition"]),
+        trials=list(IMPORTED.index),
+        conditions=list(IMPORTED["condition"]),
         code=stage_digest("study"),
     log:
         "results/logs/study_summary.log",

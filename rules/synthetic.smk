@@ -1,4 +1,4 @@
-# Generated inputs: the bundled deforming-tube example (the synthetic phantom comes later).
+# Generated inputs: synthetic phantom trials and the bundled deforming-tube example.
 
 
 rule example_tube:
@@ -20,3 +20,35 @@ rule example_tube:
         "../envs/vessel4d.yaml"
     script:
         "../workflow/scripts/example_tube.py"
+
+
+rule synthesize:
+    output:
+        gt="results/synthetic/{trial}/gt.h5",
+        rois="results/synthetic/{trial}/rois.yaml",
+        recording=directory("results/synthetic/{trial}/recording"),
+        calibration=directory("results/synthetic/{trial}/calibration"),
+        views=report(
+            "results/synthetic/{trial}/preview_views.png",
+            caption="../workflow/report/synthetic_views.rst",
+            category="Synthetic phantom",
+            subcategory="{trial}",
+        ),
+        deformation=report(
+            "results/synthetic/{trial}/preview_deformation.png",
+            caption="../workflow/report/synthetic_deformation.rst",
+            category="Synthetic phantom",
+            subcategory="{trial}",
+        ),
+    params:
+        options=synthetic_options,
+        trial="{trial}",
+        code=stage_digest("synthesize"),
+    log:
+        "results/logs/{trial}/synthesize.log",
+    benchmark:
+        "results/benchmarks/{trial}/synthesize.tsv"
+    conda:
+        "../envs/vessel4d.yaml"
+    script:
+        "../workflow/scripts/synthesize.py"

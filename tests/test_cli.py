@@ -43,3 +43,13 @@ def test_bad_input_is_one_message_and_exit_1(tmp_path):
     assert result.returncode == 1
     assert "bad.npy" in result.stderr and "Traceback" not in result.stderr
     assert not (tmp_path / "t.h5").exists()
+
+
+def test_synthesize_writes_a_trial(tmp_path):
+    out = tmp_path / "synth"
+    _cli("synthesize", "--condition", "bench-cervical", "--frames", "2", "--scale", "0.1",
+         "--layout", "composite", "--out", str(out))
+    gt = read_artifact(out / "gt.h5", "synthetic-gt")
+    assert gt.attrs["condition"] == "bench-cervical" and gt.attrs["magnitude_mm"] == 4.0
+    assert gt.attrs["variant"] == "benchtop"
+    assert (out / "recording" / "composite.mkv").is_file()

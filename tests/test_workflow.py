@@ -18,7 +18,7 @@ HEADER = "trial\tcondition\tsource\tsource_format\tmm_per_unit\tfps\trois\tcurat
 def _digests(root):
     return {p.relative_to(root).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
             for p in sorted((root / "results").rglob("*"))
-            if p.is_file() and p.suffix in (".h5", ".csv", ".npy")}
+            if p.is_file() and p.suffix in (".h5", ".csv", ".npy", ".png", ".yaml")}
 
 
 def test_default_study_runs_deterministically_and_reruns_nothing(tmp_path):
@@ -30,6 +30,9 @@ def test_default_study_runs_deterministically_and_reruns_nothing(tmp_path):
     digests = _digests(first)
     assert "results/trials/tube_pull/metrics.h5" in digests
     assert "results/study_summary.csv" in digests
+    for name in ("gt.h5", "rois.yaml", "preview_views.png", "preview_deformation.png",
+                 "recording/cam5/000019.png", "calibration/cam9.png"):
+        assert f"results/synthetic/synth_pull_3mm/{name}" in digests, name
     assert digests == _digests(second)
     summary = pd.read_csv(first / "results" / "study_summary.csv")
     assert set(summary["trial"]) == {"tube_pull", "tube_bulk"}
@@ -74,6 +77,12 @@ def test_unknown_source_format(workflow_dir, tube_npy):
     _fails(workflow_dir, _sheet(workflow_dir, [_row(tube_npy, fmt="npz")]),
            "test_trials.tsv: invalid trial sheet", "'npz' is not one of", "source_format")
     assert not (workflow_dir / "results").exists()
+
+
+def test_synthetic_row_with_unknown_condition(workflow_dir):
+    row = ["s1", "stretch", "", "synthetic", 1.0, 20, "", ""]
+    _fails(workflow_dir, _sheet(workflow_dir, [row]), "test_trials.tsv: invalid trial sheet",
+           "'stretch' is not one of")
 
 
 def test_missing_source_file(workflow_dir):

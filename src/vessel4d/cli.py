@@ -4,6 +4,7 @@ Examples
 --------
 ::
 
+    vessel4d synthesize --condition pull --magnitude-mm 3 --frames 20 --scale 0.2 --out synth
     vessel4d example-tube --condition pull --magnitude-mm 2 --out tube.npy
     vessel4d import tube.npy --format npy-xyzrgb --fps 20 --out trajectories.h5
     vessel4d analyze trajectories.h5 --rois resources/rois/tube.yaml --out results/mytrial
@@ -24,6 +25,13 @@ from vessel4d.runner import run_stage
 def _example(args) -> None:
     run_stage(stages.make_example, args.out, condition=args.condition,
               magnitude_mm=args.magnitude_mm, n_frames=args.frames, seed=args.seed)
+
+
+def _synthesize(args) -> None:
+    options = dict(condition=args.condition, magnitude_mm=args.magnitude_mm,
+                   n_frames=args.frames, scale=args.scale, seed=args.seed, fps=args.fps,
+                   rig=args.rig, layout=args.layout, variant=args.variant)
+    run_stage(stages.synthesize_trial, args.out, **options)
 
 
 def _import(args) -> None:
@@ -93,6 +101,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True)
     p.set_defaults(func=_example)
+
+    p = sub.add_parser("synthesize", help="generate a synthetic ICA/MCA trial with ground truth")
+    p.add_argument("--condition", required=True,
+                   choices=("bulk", "pull", "bench-cervical", "bench-terminus"))
+    p.add_argument("--magnitude-mm", type=float, help="default: 14 (bulk), 3 (pull), "
+                   "4 (bench-cervical), 1.5 (bench-terminus)")
+    p.add_argument("--frames", type=int, default=20)
+    p.add_argument("--scale", type=float, default=0.2, help="resolution scale of 1360 px views")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--fps", type=float, default=20.0)
+    p.add_argument("--rig", choices=("paper", "ring"), default="paper")
+    p.add_argument("--layout", choices=("cameras", "composite"), default="cameras")
+    p.add_argument("--variant", choices=("clean", "benchtop"),
+                   help="default: benchtop for bench-* conditions, clean otherwise")
+    p.add_argument("--out", required=True, help="output folder")
+    p.set_defaults(func=_synthesize)
 
     p = sub.add_parser("import", help="import a reconstruction export as trajectories.h5")
     p.add_argument("source")

@@ -18,6 +18,10 @@ _IO = ("vessel4d.io.artifact", "vessel4d.io.formats", "vessel4d.errors", "vessel
 #: The vessel4d modules whose source determines each stage's output.
 STAGE_MODULES: dict[str, tuple[str, ...]] = {
     "example": ("vessel4d.examples",),
+    "synthesize": ("vessel4d.synthetic.phantom", "vessel4d.synthetic.deform",
+                   "vessel4d.synthetic.cameras", "vessel4d.synthetic.render",
+                   "vessel4d.synthetic.generate", "vessel4d.synthetic.figures",
+                   "vessel4d.io.recording"),
     "import": ("vessel4d.io.importers",),
     "cluster": ("vessel4d.graph.filtering", "vessel4d.graph.clustering"),
     "graph": ("vessel4d.graph.tracking", "vessel4d.graph.delaunay"),

@@ -383,3 +383,19 @@ def make_example(out: PathLike, *, condition: str = "pull", magnitude_mm: float 
         with open(tmp, "wb") as fh:
             np.save(fh, array, allow_pickle=False)
     log.info("wrote %s: %s example, %.1f mm, %s", out, condition, magnitude_mm, array.shape)
+
+
+def synthesize_trial(out_dir: PathLike, *, progress: bool = True, **options) -> None:
+    """Generate a synthetic trial (recording, calibration, ROIs, ``gt.h5``, previews).
+
+    ``options`` are the fields of :class:`vessel4d.synthetic.generate.SynthesisConfig`
+    (``condition``, ``magnitude_mm``, ``n_frames``, ``fps``, ``scale``, ``seed``, ...).
+    """
+    from vessel4d.synthetic.generate import SynthesisConfig, synthesize
+
+    try:
+        config = SynthesisConfig(**options).resolved()
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"synthetic trial options: {exc}") from None
+    synthesize(out_dir, config, progress=progress)
+

@@ -53,6 +53,24 @@ properties:
     properties:
       primary_variant: {enum: [scf, raw]}
     required: [primary_variant]
+  synthetic:
+    type: object
+    additionalProperties: false
+    properties:
+      n_frames: {type: integer, minimum: 2}
+      scale: {type: number, exclusiveMinimum: 0, maximum: 1}
+      seed: {type: integer, minimum: 0}
+      rig: {enum: [paper, ring]}
+      layout: {enum: [cameras, composite]}
+      variant: {enum: [auto, clean, benchtop]}
+      bead_radius_mm: {type: number, exclusiveMinimum: 0}
+      bead_spacing_mm: {type: number, exclusiveMinimum: 0}
+      n_surface_samples: {type: integer, minimum: 100}
+      supersample: {type: integer, minimum: 1, maximum: 8}
+      voxel_mm: {type: number, exclusiveMinimum: 0}
+      roi_radius_mm: {type: number, exclusiveMinimum: 0}
+    required: [n_frames, scale, seed, rig, layout, variant, bead_radius_mm, bead_spacing_mm,
+               n_surface_samples, supersample, voxel_mm, roi_radius_mm]
   example:
     type: object
     additionalProperties: false
@@ -60,4 +78,4 @@ properties:
       n_frames: {type: integer, minimum: 2}
       seed: {type: integer, minimum: 0}
     required: [n_frames, seed]
-required: [trials, filter, cluster, graph, coherence, stress, metrics, example]
+required: [trials, filter, cluster, graph, coherence, stress, metrics, synthetic, example]

@@ -14,8 +14,8 @@ properties:
     type: string
     description: reconstruction export (file or folder, as source_format requires)
   source_format:
-    enum: [trajectories-h5, ply-4dgs, npy-xyzrgb]
-    description: format of source
+    enum: [trajectories-h5, ply-4dgs, npy-xyzrgb, synthetic]
+    description: format of source; synthetic generates the trial (no source)
   mm_per_unit:
     type: number
     exclusiveMinimum: 0
@@ -27,12 +27,28 @@ properties:
   rois:
     type: string
     description: ROI definition file (resources/rois/*.yaml)
+  magnitude_mm:
+    type: number
+    minimum: 0
+    description: synthetic trials only, nominal deformation magnitude (mm); empty = default
   curation:
     type: string
     description: optional position-keyed curation file (resources/curation/*.yaml)
-required: [trial, condition, source, source_format, mm_per_unit, rois]
-if:
-  properties:
-    source_format: {enum: [ply-4dgs, npy-xyzrgb]}
-then:
-  required: [fps]
+required: [trial, condition, source_format]
+allOf:
+  - if:
+      properties:
+        source_format: {enum: [trajectories-h5, ply-4dgs, npy-xyzrgb]}
+    then:
+      required: [source, mm_per_unit, rois]
+  - if:
+      properties:
+        source_format: {enum: [ply-4dgs, npy-xyzrgb]}
+    then:
+      required: [fps]
+  - if:
+      properties:
+        source_format: {const: synthetic}
+    then:
+      properties:
+        condition: {enum: [bulk, pull, bench-cervical, bench-terminus]}

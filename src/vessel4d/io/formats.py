@@ -31,7 +31,7 @@ class DatasetSpec:
     unit : str
         ``mm``, ``s``, ``MPa``, ``px`` or ``1`` (dimensionless).
     dtype : str
-        ``float32``, ``float64``, ``int32``, ``int64``, ``bool`` or ``str``.
+        ``float32``, ``float64``, ``uint8``, ``int32``, ``int64``, ``bool`` or ``str``.
     doc : str
         One-line description stored in the dataset's ``doc`` attribute.
     required : bool
@@ -224,8 +224,8 @@ SYNTHETIC_GT = FormatSpec(
            "world -> camera rotations (p_cam = R p_world + t)"),
         _d("cameras/t_cam_world", ("camera", "xyz"), "mm", "float64", "world -> camera translations"),
         _d("cameras/image_size", ("camera", "wh"), "px", "int32", "image width and height"),
-        _d("silhouettes", ("camera", "frame", "height", "width"), "1", "bool",
-           "true vessel silhouette (anti-aliased coverage >= 0.5) per view and frame"),
+        _d("silhouette_coverage", ("camera", "frame", "height", "width"), "1", "uint8",
+           "fraction of a pixel's rays that hit the vessel, x 255 (true mask: >= 128)"),
     ),
     attrs={
         "condition": "bulk, pull, bench-cervical or bench-terminus",
@@ -266,3 +266,16 @@ def spec_markdown() -> str:
         lines.append("")
     return "\n".join(lines)
 
+
+
+_BEGIN = "<!-- BEGIN GENERATED: spec_markdown() -->\n"
+_END = "<!-- END GENERATED -->"
+
+
+def update_artifact_docs(path) -> None:
+    """Rewrite the generated section of ``docs/artifacts.md`` from the specs."""
+    with open(path, encoding="utf-8") as fh:
+        text = fh.read()
+    start, stop = text.index(_BEGIN) + len(_BEGIN), text.index(_END)
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write(text[:start] + spec_markdown() + text[stop:])

@@ -1,0 +1,1 @@
+"""Synthetic ICA/MCA phantom with known motion."""

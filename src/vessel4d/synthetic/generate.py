@@ -1,0 +1,293 @@
+"""Generate one synthetic trial: recording, calibration renders, ROIs and ground truth.
+
+A synthetic trial is written exactly as a real rig session would be (a recording of
+nine camera streams and chessboard calibration images), plus what no real trial
+has: ``gt.h5`` with the phantom's true surface, material points, beads, cameras and
+silhouettes in every frame. Everything is a pure function of the parameters and the
+seed; nothing is downloaded.
+
+Layout of ``out_dir``::
+
+    recording/            recording.yaml + per-camera PNG folders or composite.mkv
+    calibration/          <camera>.png chessboard views + metadata.yaml (board spec)
+    rois.yaml             R1..R5 spheres (ROI file format of the analysis)
+    gt.h5                 synthetic-gt artifact
+    preview_views.png     the nine views of the last frame
+    preview_deformation.png   the ground-truth displacement field at the last frame
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+from scipy.spatial import cKDTree
+from tqdm import tqdm
+
+from vessel4d.io import atomic_path, write_artifact
+from vessel4d.io.recording import RecordingWriter, write_images
+from vessel4d.synthetic import cameras as cams
+from vessel4d.synthetic import deform, phantom, render
+
+log = logging.getLogger("vessel4d")
+
+
+SILICONE_RGB = np.array([0.09, 0.07, 0.08])
+BEAD_PALETTE = np.array([[0.95, 0.16, 0.12], [0.88, 0.30, 0.12], [0.92, 0.12, 0.32],
+                         [0.75, 0.10, 0.10], [1.00, 0.42, 0.25]])
+
+
+@dataclass(frozen=True)
+class SynthesisConfig:
+    """Parameters of one synthetic trial (defaults: a CPU-sized validation trial).
+
+    Attributes
+    ----------
+    condition : {"bulk", "pull", "bench-cervical", "bench-terminus"}
+    magnitude_mm : float or None
+        Nominal magnitude; ``None`` takes :data:`vessel4d.synthetic.deform.DEFAULT_MAGNITUDE_MM`.
+    n_frames : int
+        Frames T (frame 0 undeformed, linear ramp to T - 1).
+    fps : float
+        Frame rate written to the recording (Hz).
+    scale : float
+        Resolution scale of the 1360 px views (0.2 -> 272 px) for CPU runs.
+    seed : int
+    rig : {"paper", "ring"}
+    layout : {"cameras", "composite"}
+        Per-camera PNG folders or one 3 x 3 composite video.
+    variant : {"clean", "benchtop"} or None
+        Black background (validation) or clutter, uneven UV-like light and sensor
+        noise (exercises segmentation); ``None``: benchtop for the bench-* conditions.
+    bead_radius_mm, bead_spacing_mm : float
+        Fluorescent beads (real ones are ~0.15 mm in radius; larger so they stay
+        visible at reduced resolution).
+    n_surface_samples : int
+        Dense ground-truth surface samples.
+    supersample : int
+        Anti-aliasing: s x s rays per pixel.
+    voxel_mm : float
+        Marching-cubes voxel of the phantom surface.
+    roi_radius_mm : float
+    board_squares : tuple of int
+        Chessboard squares (8 x 6 = 7 x 5 inner corners).
+    square_mm : float
+    """
+
+    condition: str = "pull"
+    magnitude_mm: float | None = None
+    n_frames: int = 20
+    fps: float = 20.0
+    scale: float = 0.2
+    seed: int = 0
+    rig: str = "paper"
+    layout: str = "cameras"
+    variant: str | None = None
+    bead_radius_mm: float = 0.35
+    bead_spacing_mm: float = 1.2
+    n_surface_samples: int = 20_000
+    supersample: int = 3
+    voxel_mm: float = 0.25
+    roi_radius_mm: float = 3.0
+    board_squares: tuple[int, int] = (8, 6)
+    square_mm: float = 7.74375
+
+    def resolved(self) -> "SynthesisConfig":
+        """Copy with ``magnitude_mm`` and ``variant`` filled in and values checked."""
+        if self.condition not in deform.CONDITIONS:
+            raise ValueError(f"condition must be one of {deform.CONDITIONS}, got {self.condition!r}")
+        if self.n_frames < 2:
+            raise ValueError(f"n_frames must be >= 2, got {self.n_frames}")
+        if self.rig not in cams.RIG_PRESETS:
+            raise ValueError(f"rig must be one of {sorted(cams.RIG_PRESETS)}, got {self.rig!r}")
+        magnitude = (deform.DEFAULT_MAGNITUDE_MM[self.condition] if self.magnitude_mm is None
+                     else float(self.magnitude_mm))
+        variant = self.variant or ("benchtop" if self.condition.startswith("bench") else "clean")
+        if variant not in ("clean", "benchtop"):
+            raise ValueError(f"variant must be 'clean' or 'benchtop', got {variant!r}")
+        values = asdict(self)
+        values.update(magnitude_mm=magnitude, variant=variant,
+                      board_squares=tuple(self.board_squares))
+        return SynthesisConfig(**values)
+
+
+def _bead_shader(rest_vertices, faces, beads_rest, bead_colors, radius):
+    tree = cKDTree(beads_rest)
+
+    def shade(face_index, barycentric):
+        rest_points = np.einsum("mk,mkj->mj", barycentric, rest_vertices[faces[face_index]])
+        distance, nearest = tree.query(rest_points, distance_upper_bound=radius)
+        albedo = np.broadcast_to(SILICONE_RGB, rest_points.shape).copy()
+        on_bead = np.isfinite(distance)
+        # Soft bead edge (30 % of the radius) so beads anti-alias like real spheres.
+        weight = np.clip((radius - distance[on_bead]) / (0.3 * radius), 0.0, 1.0)[:, None]
+        albedo[on_bead] = (1 - weight) * albedo[on_bead] + weight * bead_colors[nearest[on_bead]]
+        return albedo
+
+    return shade
+
+
+def _clutter(rig_scale_px):
+    """Benchtop-like scene pieces: support struts, uneven UV light, dark gradient."""
+    import trimesh
+
+    struts = []
+    for x, y, tilt in ((24.0, 28.0, 0.0), (-30.0, -22.0, 0.35), (6.0, -38.0, -0.25)):
+        strut = trimesh.creation.cylinder(radius=2.5, height=140.0, sections=24)
+        rotation = trimesh.transformations.rotation_matrix(tilt, [1, 0, 0])
+        strut.apply_transform(rotation)
+        strut.apply_translation([x, y, 0.0])
+        struts.append((np.asarray(strut.vertices), np.asarray(strut.faces), (0.32, 0.33, 0.55)))
+
+    def illumination(points):
+        # A UV lamp below the apparatus: brighter near its axis, dimmer outside.
+        r2 = (points[:, 0] - 10.0) ** 2 + (points[:, 1] + 8.0) ** 2
+        return 0.55 + 0.45 * np.exp(-r2 / (2 * 28.0**2))
+
+    return struts, illumination
+
+
+def _gradient_background(width, height):
+    top, bottom = np.array([0.05, 0.05, 0.12]), np.array([0.16, 0.12, 0.20])
+    v = np.linspace(0, 1, height)[:, None, None]
+    return np.broadcast_to(top + (bottom - top) * v, (height, width, 3)).copy()
+
+
+def synthesize(out_dir, config: SynthesisConfig = SynthesisConfig(), *, progress: bool = True) -> Path:
+    """Generate one synthetic trial into ``out_dir`` (see the module docstring).
+
+    Parameters
+    ----------
+    out_dir : path-like
+    config : SynthesisConfig
+    progress : bool
+        Show a tqdm progress bar over frames.
+
+    Returns
+    -------
+    pathlib.Path
+        ``out_dir``.
+    """
+    cfg = config.resolved()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(cfg.seed)
+
+    ph = phantom.build_phantom(voxel_mm=cfg.voxel_mm)
+    rest, faces = ph.vertices, ph.faces
+    deformation = deform.make_deformation(cfg.condition, cfg.magnitude_mm, ph)
+    fractions = np.linspace(0.0, 1.0, cfg.n_frames)
+    rig = cams.RIG_PRESETS[cfg.rig](scale=cfg.scale)
+    n_cameras = len(rig.names)
+
+    beads_rest, bead_faces, bead_bary = phantom.sample_beads(
+        rest, faces, spacing_mm=cfg.bead_spacing_mm, seed=cfg.seed, return_location=True)
+    bead_colors = np.clip(BEAD_PALETTE[rng.integers(0, len(BEAD_PALETTE), len(beads_rest))]
+                          + rng.normal(0, 0.02, (len(beads_rest), 3)), 0, 1)
+    sample_faces, sample_bary = phantom.sample_surface(rest, faces, cfg.n_surface_samples,
+                                                       seed=cfg.seed + 1)[1:]
+    shade = _bead_shader(rest, faces, beads_rest, bead_colors, cfg.bead_radius_mm)
+
+    benchtop = cfg.variant == "benchtop"
+    struts, illumination = _clutter(cfg.scale) if benchtop else ((), None)
+    width, height = (int(v) for v in rig.image_size[0])
+    background = _gradient_background(width, height) if benchtop else (0.0, 0.0, 0.0)
+
+    vertices = np.empty((cfg.n_frames, len(rest), 3))
+    coverage = np.zeros((n_cameras, cfg.n_frames, height, width), dtype=np.uint8)
+    frames_iter = tqdm(range(cfg.n_frames), desc=f"synthesize {cfg.condition}",
+                       disable=not progress, unit="frame")
+    recording_meta = {"synthetic": True, "variant": cfg.variant, "condition": cfg.condition,
+                      "magnitude_mm": cfg.magnitude_mm}
+    last_views = None
+    with RecordingWriter(out / "recording", rig.names, fps=cfg.fps, layout=cfg.layout,
+                         extra=recording_meta) as recording:
+        for t in frames_iter:
+            vertices[t] = rest + deformation.displacement(rest, fractions[t])
+            views = np.empty((n_cameras, height, width, 3), dtype=np.uint8)
+            for c in range(n_cameras):
+                result = render.render_mesh(
+                    rig, c, vertices[t], faces, shade_fn=shade, supersample=cfg.supersample,
+                    background=background, extra_meshes=struts, illumination=illumination,
+                    noise_std=4.0 if benchtop else 0.0,
+                    rng=np.random.default_rng([cfg.seed, c, t]))
+                views[c] = result.image
+                coverage[c, t] = np.rint(result.coverage * 255)
+            recording.add_frame(views)
+            last_views = views
+
+    write_images(
+        out / "calibration",
+        {name: render.render_chessboard(rig, c, squares=cfg.board_squares,
+                                        square_mm=cfg.square_mm)
+         for c, name in enumerate(rig.names)},
+        metadata={"board": {"squares": list(cfg.board_squares),
+                            "inner_corners": [cfg.board_squares[0] - 1, cfg.board_squares[1] - 1],
+                            "square_mm": cfg.square_mm, "origin": "board centre"},
+                  "synthetic": True, "cameras": list(rig.names)},
+    )
+
+    rois = phantom.roi_definitions(ph, radius_mm=cfg.roi_radius_mm)
+    with atomic_path(out / "rois.yaml") as tmp:
+        with open(tmp, "w", encoding="utf-8") as fh:
+            fh.write("# ROIs of the SYNTHETIC phantom (landmarks on its centrelines).\n")
+            yaml.safe_dump({"rois": rois}, fh, sort_keys=False)
+
+    landmark_names = sorted(k for k, v in ph.landmarks.items() if np.shape(v) == (3,))
+    write_artifact(
+        out / "gt.h5", "synthetic-gt",
+        {
+            "time_s": np.arange(cfg.n_frames) / cfg.fps,
+            "mesh/vertices": vertices,
+            "mesh/faces": faces,
+            "mesh/edges": ph.edges,
+            "surface/points": np.stack([phantom.surface_points(v, faces, sample_faces, sample_bary)
+                                        for v in vertices]),
+            "surface/face_index": sample_faces,
+            "surface/barycentric": sample_bary,
+            "beads/positions": np.stack([phantom.surface_points(v, faces, bead_faces, bead_bary)
+                                         for v in vertices]),
+            "beads/colors": bead_colors,
+            "landmarks/names": landmark_names,
+            "landmarks/positions": np.array([ph.landmarks[k] for k in landmark_names]),
+            "cameras/names": list(rig.names),
+            "cameras/K": rig.K,
+            "cameras/R_cam_world": rig.R_cam_world,
+            "cameras/t_cam_world": rig.t_cam_world,
+            "cameras/image_size": rig.image_size,
+            "silhouette_coverage": coverage,
+        },
+        params=_jsonable(asdict(cfg)),
+        attrs={"condition": cfg.condition, "magnitude_mm": cfg.magnitude_mm,
+               "variant": cfg.variant, "synthetic": True,
+               "deformation": _jsonable(_describe(deformation))},
+    )
+
+    from vessel4d.synthetic.figures import plot_deformation, plot_views
+
+    plot_views(last_views, rig.names, out / "preview_views.png",
+               title=f"SYNTHETIC {cfg.condition} {cfg.magnitude_mm:g} mm, frame "
+                     f"{cfg.n_frames - 1} ({cfg.variant})")
+    plot_deformation(rest, vertices[-1] - rest, rois, out / "preview_deformation.png",
+                     title=f"SYNTHETIC ground truth: {cfg.condition} {cfg.magnitude_mm:g} mm, "
+                           f"displacement at the last frame")
+    log.info("synthetic %s trial written to %s: %d cameras x %d frames, %d vertices, %d beads",
+             cfg.condition, out, n_cameras, cfg.n_frames, len(rest), len(beads_rest))
+    return out
+
+
+def _describe(deformation) -> dict:
+    values = {"type": type(deformation).__name__}
+    try:
+        values.update(asdict(deformation))
+    except TypeError:
+        values.update(vars(deformation))
+    return values
+
+
+def _jsonable(value):
+    return json.loads(json.dumps(value, default=lambda v: np.asarray(v).tolist()))
