@@ -15,6 +15,7 @@ include: "rules/synthetic.smk"
 include: "rules/reconstruct.smk"
 include: "rules/graph.smk"
 include: "rules/metrics.smk"
+include: "rules/validate.smk"
 
 
 rule all:

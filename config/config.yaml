@@ -61,6 +61,14 @@ synthetic:
   voxel_mm: 0.25           # marching-cubes voxel of the phantom surface
   roi_radius_mm: 3.0       # radius of the R1..R5 ROI spheres
 
+# The oracle reconstruction source (sheet rows with source_format "oracle" and the name
+# of a synthetic trial as source): a DIAGNOSTIC that samples primitives on the ground
+# truth and lets them follow the true motion, to measure the error the analysis adds.
+oracle:
+  n_primitives: 60000      # primitives sampled area-uniformly on the t = 0 surface
+  noise_mm: 0.02           # per-frame positional noise (std, mm)
+  seed: 0
+
 # The bundled deforming-tube example (used by the default trial sheet).
 example:
   n_frames: 12

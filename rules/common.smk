@@ -1,4 +1,6 @@
 # Validation of the config and the trial sheet, and input functions. No stage logic.
+import re
+
 import pandas as pd
 from snakemake.exceptions import WorkflowError
 from snakemake.utils import validate
@@ -45,7 +47,27 @@ def read_trial_sheet(path):
 
 TRIALS = read_trial_sheet(config["trials"])
 SYNTHETIC = TRIALS[TRIALS["source_format"] == "synthetic"]
-IMPORTED = TRIALS[TRIALS["source_format"] != "synthetic"]
+ORACLE = TRIALS[TRIALS["source_format"] == "oracle"]
+IMPORTED = TRIALS[~TRIALS["source_format"].isin(["synthetic", "oracle"])]
+# Trials that have per-frame primitives and go through the analysis.
+ANALYSED = TRIALS[TRIALS["source_format"] != "synthetic"]
+
+
+def check_oracle_sources():
+    unknown = sorted(set(ORACLE["source"]) - set(SYNTHETIC.index))
+    if unknown:
+        raise WorkflowError(
+            f"{config['trials']}: oracle trials must name a synthetic trial of the sheet in "
+            f"'source'; unknown: {unknown}"
+        )
+
+
+check_oracle_sources()
+
+
+def names_regex(table):
+    """Wildcard regex matching exactly the trial names of ``table`` (none: never)."""
+    return "|".join(re.escape(name) for name in table.index) or "(?!)"
 
 
 wildcard_constraints:
@@ -75,6 +97,17 @@ def synthetic_options(wildcards):
     )
 
 
+def rois_input(wildcards):
+    row = TRIALS.loc[wildcards.trial]
+    if row["source_format"] == "oracle" and pd.isna(row["rois"]):
+        return f"results/synthetic/{row['source']}/rois.yaml"
+    return row["rois"]
+
+
+def ground_truth(wildcards):
+    return f"results/synthetic/{ORACLE.loc[wildcards.trial, 'source']}/gt.h5"
+
+
 def curation_input(wildcards):
     value = TRIALS.loc[wildcards.trial, "curation"]
     return [] if value is None or pd.isna(value) else [value]
@@ -82,10 +115,11 @@ def curation_input(wildcards):
 
 
 ALL_OUTPUTS = [
-    *expand("results/trials/{trial}/summary.csv", trial=IMPORTED.index),
-    *expand("results/trials/{trial}/metrics.csv", trial=IMPORTED.index),
-    *(["results/study_summary.csv"] if len(IMPORTED) else []),
+    *expand("results/trials/{trial}/summary.csv", trial=ANALYSED.index),
+    *expand("results/trials/{trial}/metrics.csv", trial=ANALYSED.index),
+    *(["results/study_summary.csv"] if len(ANALYSED) else []),
     *expand("results/synthetic/{trial}/gt.h5", trial=SYNTHETIC.index),
     *expand("results/synthetic/{trial}/preview_views.png", trial=SYNTHETIC.index),
     *expand("results/synthetic/{trial}/preview_deformation.png", trial=SYNTHETIC.index),
+    *expand("results/validation/{trial}.csv", trial=ORACLE.index),
 ]

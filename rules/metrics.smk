@@ -4,7 +4,7 @@
 rule metrics:
     input:
         tracks="results/trials/{trial}/tracks.h5",
-        rois=trial_field("rois"),
+        rois=rois_input,
     output:
         metrics="results/trials/{trial}/metrics.h5",
         table="results/trials/{trial}/metrics.csv",
@@ -28,7 +28,7 @@ rule metrics:
 
 rule study_summary:
     input:
-        summaries=expand("results/trials/{trial}/summary.csv", trial=IMPORTED.index),
+        summaries=expand("results/trials/{trial}/summary.csv", trial=ANALYSED.index),
     output:
         summary=report(
             "results/study_summary.csv",
@@ -36,8 +36,8 @@ rule study_summary:
             category="Study",
         ),
     params:
-        trials=list(IMPORTED.index),
-        conditions=list(IMPORTED["condition"]),
+        trials=list(ANALYSED.index),
+        conditions=list(ANALYSED["condition"]),
         code=stage_digest("study"),
     log:
         "results/logs/study_summary.log",

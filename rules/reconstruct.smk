@@ -1,5 +1,6 @@
 # Sources of per-frame primitives. Reconstruction (4DGS) comes later; for now an
-# external export (trajectories-h5, ply-4dgs, npy-xyzrgb) is imported.
+# external export (trajectories-h5, ply-4dgs, npy-xyzrgb) is imported, or the oracle
+# diagnostic is sampled on a synthetic trial's ground truth.
 
 
 rule import_trajectories:
@@ -7,6 +8,8 @@ rule import_trajectories:
         source=trial_field("source"),
     output:
         trajectories="results/trials/{trial}/trajectories.h5",
+    wildcard_constraints:
+        trial=names_regex(IMPORTED),
     params:
         options=lambda wildcards: dict(
             source_format=TRIALS.loc[wildcards.trial, "source_format"],
@@ -21,3 +24,22 @@ rule import_trajectories:
         "../envs/vessel4d.yaml"
     script:
         "../workflow/scripts/import_trajectories.py"
+
+
+rule oracle_trajectories:
+    input:
+        gt=ground_truth,
+    output:
+        trajectories="results/trials/{trial}/trajectories.h5",
+    wildcard_constraints:
+        trial=names_regex(ORACLE),
+    params:
+        options=config["oracle"],
+        trial="{trial}",
+        code=stage_digest("oracle"),
+    log:
+        "results/logs/{trial}/oracle.log",
+    conda:
+        "../envs/vessel4d.yaml"
+    script:
+        "../workflow/scripts/oracle_trajectories.py"

@@ -33,9 +33,11 @@ def test_default_study_runs_deterministically_and_reruns_nothing(tmp_path):
     for name in ("gt.h5", "rois.yaml", "preview_views.png", "preview_deformation.png",
                  "recording/cam5/000019.png", "calibration/cam9.png"):
         assert f"results/synthetic/synth_pull_3mm/{name}" in digests, name
+    validation = pd.read_csv(first / "results" / "validation" / "synth_pull_3mm_oracle.csv")
+    assert validation.loc[0, "source"] == "oracle" and validation.loc[0, "precision_1mm"] >= 0.99
     assert digests == _digests(second)
     summary = pd.read_csv(first / "results" / "study_summary.csv")
-    assert set(summary["trial"]) == {"tube_pull", "tube_bulk"}
+    assert set(summary["trial"]) == {"tube_pull", "tube_bulk", "synth_pull_3mm_oracle"}
     bulk = summary[(summary.trial == "tube_bulk") & (summary.roi != "whole_vessel")]
     np.testing.assert_allclose(bulk["max_median_displacement_mm"], 14.0, atol=0.02)
     for log in ("import", "cluster", "graph", "curate", "track", "metrics"):
@@ -83,6 +85,12 @@ def test_synthetic_row_with_unknown_condition(workflow_dir):
     row = ["s1", "stretch", "", "synthetic", 1.0, 20, "", ""]
     _fails(workflow_dir, _sheet(workflow_dir, [row]), "test_trials.tsv: invalid trial sheet",
            "'stretch' is not one of")
+
+
+def test_oracle_must_name_a_synthetic_trial(workflow_dir):
+    row = ["o1", "pull", "nowhere", "oracle", 1.0, 20, "", ""]
+    _fails(workflow_dir, _sheet(workflow_dir, [row]), "oracle trials must name a synthetic trial",
+           "nowhere")
 
 
 def test_missing_source_file(workflow_dir):

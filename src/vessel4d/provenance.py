@@ -28,6 +28,9 @@ STAGE_MODULES: dict[str, tuple[str, ...]] = {
     "curate": ("vessel4d.graph.curation", "vessel4d.io.regions"),
     "track": ("vessel4d.graph.tracking", "vessel4d.graph.coherence", "vessel4d.geometry"),
     "metrics": ("vessel4d.metrics", "vessel4d.geometry", "vessel4d.io.regions"),
+    "oracle": ("vessel4d.synthetic.oracle", "vessel4d.synthetic.phantom"),
+    "validate": ("vessel4d.validation.trial", "vessel4d.validation.geometry",
+                 "vessel4d.metrics", "vessel4d.geometry", "vessel4d.io.regions"),
     "study": (),
 }
 

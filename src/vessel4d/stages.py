@@ -399,3 +399,85 @@ def synthesize_trial(out_dir: PathLike, *, progress: bool = True, **options) -> 
         raise InputError(f"synthetic trial options: {exc}") from None
     synthesize(out_dir, config, progress=progress)
 
+
+
+def oracle_source(gt_path: PathLike, out: PathLike, *, n_primitives: int = 60_000,
+                  noise_mm: float = 0.02, seed: int = 0) -> None:
+    """Write the ``oracle`` diagnostic source of a synthetic trial as ``trajectories.h5``.
+
+    Primitives sampled on the ground-truth surface follow the true motion (plus
+    ``noise_mm``): a diagnostic of the analysis' own error, never a reconstruction.
+    """
+    from vessel4d.synthetic.oracle import oracle_trajectories
+
+    gt = read_artifact(gt_path, "synthetic-gt")
+    bead_radius = gt.params.get("bead_radius_mm")
+    if bead_radius is None:
+        raise InputError(f"{gt_path}: params hold no bead_radius_mm (not written by synthesize?)")
+    data = oracle_trajectories(
+        gt["mesh/vertices"], gt["mesh/faces"], gt["beads/positions"][0], gt["beads/colors"],
+        gt["time_s"], bead_radius_mm=bead_radius, n_primitives=n_primitives,
+        noise_mm=noise_mm, seed=seed)
+    log.info("oracle (diagnostic) source from %s: %d primitives, noise %.3f mm", gt_path,
+             n_primitives, noise_mm)
+    write_artifact(out, "trajectories", data,
+                   params={"source_format": "oracle", "n_primitives": n_primitives,
+                           "noise_mm": noise_mm, "seed": seed},
+                   inputs={"gt": gt_path}, attrs={"source_format": "oracle"})
+
+
+def validate_trial(
+    tracks: PathLike,
+    metrics_path: PathLike,
+    gt_path: PathLike,
+    rois_path: PathLike,
+    out_csv: PathLike,
+    out_rois_csv: PathLike,
+    *,
+    source: str,
+    youngs_modulus_mpa: float = 1.15,
+    poisson_ratio: float = 0.5,
+) -> None:
+    """Validate one trial against its synthetic ground truth.
+
+    Writes one row (``out_csv``: condition, magnitude, geometric metrics at the last
+    frame, temporal disagreement, P/R/F at 1, 2, 3 mm, ROI errors of the primary
+    variant) and the per-ROI max-median table (``out_rois_csv``: GT, raw and SCF).
+    ``source`` names the reconstruction source (e.g. ``oracle``) in both tables.
+    """
+    from vessel4d.validation import trial as vt
+
+    tr = read_artifact(tracks, "tracks")
+    result = read_artifact(metrics_path, "metrics")
+    gt = read_artifact(gt_path, "synthetic-gt")
+    rois = read_rois(rois_path)
+    names = list(result["roi_names"])
+    if names != [r.name for r in rois]:
+        raise InputError(f"{metrics_path}: ROIs {names} differ from {rois_path}")
+    if len(tr["time_s"]) != len(gt["time_s"]):
+        raise InputError(f"{tracks}: {len(tr['time_s'])} frames, but {gt_path} has "
+                         f"{len(gt['time_s'])}")
+    variant = result.attrs["primary_variant"]
+    row = {"condition": gt.attrs["condition"], "magnitude_mm": gt.attrs["magnitude_mm"],
+           "source": source, "variant": variant}
+    row.update(vt.geometric_metrics(tr[f"{variant}/vertices"], gt["surface/points"]))
+    gt_disp, gt_stress = vt.gt_roi_max_medians(
+        gt["mesh/vertices"], gt["mesh/edges"], rois, youngs_modulus_mpa=youngs_modulus_mpa,
+        poisson_ratio=poisson_ratio)
+    row.update(vt.roi_errors(gt_disp, result[f"{variant}/max_median_displacement_mm"],
+                             gt_stress, result[f"{variant}/max_median_stress_mpa"]))
+    per_roi = pd.DataFrame({
+        "condition": row["condition"], "magnitude_mm": row["magnitude_mm"], "source": source,
+        "roi": names,
+        "gt_displacement_mm": gt_disp,
+        "scf_displacement_mm": result["scf/max_median_displacement_mm"],
+        "raw_displacement_mm": result["raw/max_median_displacement_mm"],
+        "gt_stress_mpa": gt_stress,
+        "scf_stress_mpa": result["scf/max_median_stress_mpa"],
+        "raw_stress_mpa": result["raw/max_median_stress_mpa"],
+    })
+    log.info("validation (%s, %s tracks): CD %.3f mm, precision@1mm %.3f, displacement "
+             "error %.3f mm", source, variant, row["cd_mm"], row["precision_1mm"],
+             row["displacement_error_mm"])
+    write_csv(pd.DataFrame([row]), out_csv)
+    write_csv(per_roi, out_rois_csv)

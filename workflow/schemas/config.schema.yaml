@@ -71,6 +71,14 @@ properties:
       roi_radius_mm: {type: number, exclusiveMinimum: 0}
     required: [n_frames, scale, seed, rig, layout, variant, bead_radius_mm, bead_spacing_mm,
                n_surface_samples, supersample, voxel_mm, roi_radius_mm]
+  oracle:
+    type: object
+    additionalProperties: false
+    properties:
+      n_primitives: {type: integer, minimum: 100}
+      noise_mm: {type: number, minimum: 0}
+      seed: {type: integer, minimum: 0}
+    required: [n_primitives, noise_mm, seed]
   example:
     type: object
     additionalProperties: false
@@ -78,4 +86,4 @@ properties:
       n_frames: {type: integer, minimum: 2}
       seed: {type: integer, minimum: 0}
     required: [n_frames, seed]
-required: [trials, filter, cluster, graph, coherence, stress, metrics, synthetic, example]
+required: [trials, filter, cluster, graph, coherence, stress, metrics, synthetic, oracle, example]

@@ -14,8 +14,10 @@ properties:
     type: string
     description: reconstruction export (file or folder, as source_format requires)
   source_format:
-    enum: [trajectories-h5, ply-4dgs, npy-xyzrgb, synthetic]
-    description: format of source; synthetic generates the trial (no source)
+    enum: [trajectories-h5, ply-4dgs, npy-xyzrgb, synthetic, oracle]
+    description: >-
+      format of source; synthetic generates the trial (no source); oracle samples the
+      diagnostic source on the synthetic trial named in source
   mm_per_unit:
     type: number
     exclusiveMinimum: 0
@@ -46,6 +48,11 @@ allOf:
         source_format: {enum: [ply-4dgs, npy-xyzrgb]}
     then:
       required: [fps]
+  - if:
+      properties:
+        source_format: {const: oracle}
+    then:
+      required: [source]
   - if:
       properties:
         source_format: {const: synthetic}

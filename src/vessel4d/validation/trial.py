@@ -1,0 +1,113 @@
+"""Condition-level validation of one trial against its ground truth (arrays only).
+
+The paper's Table 1 / S1 row of a trial: geometric metrics at the last frame (P =
+tracked graph vertices, G = dense ground-truth surface samples), temporal Chamfer
+disagreement over all frames, and the ROI errors of the max-median displacement and
+stress proxy against the same ROI spheres on the ground-truth mesh graph.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vessel4d import metrics
+from vessel4d.validation.geometry import (
+    chamfer,
+    median_spacing,
+    precision_recall_fscore,
+    temporal_cd_disagreement,
+)
+
+TAUS_MM = (1.0, 2.0, 3.0)
+
+
+def geometric_metrics(pred_frames: np.ndarray, gt_frames: np.ndarray, *,
+                      taus_mm=TAUS_MM) -> dict[str, float]:
+    """CD terms, CD_norm, Delta CD and P/R/F at each tau.
+
+    Parameters
+    ----------
+    pred_frames : ndarray, shape (T, K, 3)
+        Reconstructed (tracked) points per frame (mm).
+    gt_frames : ndarray, shape (T, M, 3)
+        Ground-truth surface samples per frame (mm).
+    taus_mm : sequence of float
+        Tolerances for precision, recall and F-score.
+
+    Returns
+    -------
+    dict
+        ``cd_p2g_mm``, ``cd_g2p_mm``, ``cd_mm`` (their sum, Eq. 9), ``cd_norm``
+        (CD / median GT spacing at t = 0), ``delta_cd_mm``, ``delta_cd_rel`` and
+        ``precision_<tau>mm``, ``recall_<tau>mm``, ``fscore_<tau>mm``; the non-temporal
+        ones at the last frame.
+    """
+    last_pred, last_gt = pred_frames[-1], gt_frames[-1]
+    cd = chamfer(last_pred, last_gt)
+    delta_mm, delta_rel = temporal_cd_disagreement(pred_frames, gt_frames)
+    out = {"cd_p2g_mm": cd["p2g"], "cd_g2p_mm": cd["g2p"], "cd_mm": cd["symmetric"],
+           "cd_norm": cd["symmetric"] / median_spacing(gt_frames[0]),
+           "delta_cd_mm": delta_mm, "delta_cd_rel": delta_rel}
+    for tau in taus_mm:
+        p, r, f = precision_recall_fscore(last_pred, last_gt, tau_mm=tau)
+        out[f"precision_{tau:g}mm"], out[f"recall_{tau:g}mm"], out[f"fscore_{tau:g}mm"] = p, r, f
+    return out
+
+
+def gt_roi_max_medians(mesh_vertices: np.ndarray, mesh_edges: np.ndarray, rois, *,
+                       youngs_modulus_mpa: float = 1.15,
+                       poisson_ratio: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+    """Ground-truth max-median ROI displacement and stress proxy on the mesh graph.
+
+    Membership is taken at t = 0 (vertices within each sphere), exactly as for the
+    reconstruction; the stress proxy uses the same Neo-Hookean mapping on the mesh
+    edges.
+
+    Parameters
+    ----------
+    mesh_vertices : ndarray, shape (T, V, 3)
+    mesh_edges : ndarray of int, shape (E, 2)
+    rois : sequence of objects with ``name``, ``center_mm``, ``radius_mm``
+
+    Returns
+    -------
+    displacement_mm, stress_mpa : ndarray, shape (R,)
+    """
+    stress = metrics.neo_hookean_stress(metrics.edge_stretch(mesh_vertices, mesh_edges),
+                                        youngs_modulus_mpa=youngs_modulus_mpa,
+                                        poisson_ratio=poisson_ratio)
+    disp, sigma = [], []
+    for roi in rois:
+        members = metrics.sphere_roi(mesh_vertices[0], roi.center_mm, roi.radius_mm)
+        disp.append(metrics.max_median(
+            metrics.roi_displacement(mesh_vertices, members, name=roi.name))[0])
+        sigma.append(metrics.max_median(
+            metrics.roi_stress(stress, mesh_edges, members, name=roi.name))[0])
+    return np.array(disp), np.array(sigma)
+
+
+def roi_errors(gt_displacement: np.ndarray, displacement: np.ndarray,
+               gt_stress: np.ndarray, stress: np.ndarray) -> dict[str, float]:
+    """Condition-level ROI errors (Ours - GT), aggregated over the ROIs.
+
+    Per ROI the displacement error is ``d_ours - d_gt`` (mm) and in percent of
+    ``d_gt``; the stress bias is ``s_ours - s_gt`` (MPa). The condition value is
+    reported both as the signed mean over ROIs (``displacement_error_mm``,
+    ``displacement_error_pct``, ``stress_bias_mpa``) and as the mean absolute value
+    (``..._abs``): signed errors of different ROIs can cancel. Percentages are
+    undefined for an ROI that does not move in the ground truth (d_gt = 0); they are
+    averaged over the ROIs that do (NaN if none does).
+    """
+    gt_displacement = np.asarray(gt_displacement, dtype=float)
+    d_err = np.asarray(displacement) - gt_displacement
+    moving = gt_displacement > 0
+    d_pct = 100.0 * d_err[moving] / gt_displacement[moving]
+    s_err = np.asarray(stress) - np.asarray(gt_stress)
+    return {
+        "displacement_error_mm": float(d_err.mean()),
+        "displacement_error_mm_abs": float(np.abs(d_err).mean()),
+        "displacement_error_pct": float(d_pct.mean()) if moving.any() else float("nan"),
+        "displacement_error_pct_abs": float(np.abs(d_pct).mean()) if moving.any() else float("nan"),
+        "stress_bias_mpa": float(s_err.mean()),
+        "stress_bias_mpa_abs": float(np.abs(s_err).mean()),
+    }

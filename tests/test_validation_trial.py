@@ -1,0 +1,79 @@
+"""Trial-level validation: hand cases, and the oracle through the whole analysis."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from vessel4d import stages
+from vessel4d.cli import analyze
+from vessel4d.io import read_artifact
+from vessel4d.io.regions import Roi
+from vessel4d.synthetic.generate import SynthesisConfig, synthesize
+from vessel4d.validation import trial as vt
+
+
+def test_roi_errors_signed_and_absolute():
+    out = vt.roi_errors([1.0, 2.0, 0.0], [1.1, 1.8, 0.05], [0.01, 0.02, 0.0], [0.012, 0.017, 0.001])
+    assert out["displacement_error_mm"] == pytest.approx((0.1 - 0.2 + 0.05) / 3)
+    assert out["displacement_error_mm_abs"] == pytest.approx((0.1 + 0.2 + 0.05) / 3)
+    # the ROI that does not move has no percentage
+    assert out["displacement_error_pct"] == pytest.approx((10.0 - 10.0) / 2)
+    assert out["displacement_error_pct_abs"] == pytest.approx(10.0)
+    assert out["stress_bias_mpa"] == pytest.approx((0.002 - 0.003 + 0.001) / 3)
+
+
+def test_geometric_metrics_of_a_known_offset():
+    grid = np.stack(np.meshgrid(np.arange(10.0), np.arange(10.0), [0.0]), -1).reshape(-1, 3)
+    gt = np.stack([grid, grid + [0, 0, 0.5], grid + [0, 0, 1.0]])
+    pred = gt + [0, 0, 0.25]                   # same motion, offset 0.25 mm
+    out = vt.geometric_metrics(pred, gt)
+    assert out["cd_mm"] == pytest.approx(0.5) and out["cd_norm"] == pytest.approx(0.5)
+    assert out["delta_cd_mm"] == pytest.approx(0.0, abs=1e-12)
+    assert out["precision_1mm"] == out["recall_1mm"] == 1.0
+
+
+def test_gt_roi_max_medians_rigid_motion_has_zero_stress():
+    rng = np.random.default_rng(0)
+    rest = rng.uniform(-3, 3, (200, 3))
+    edges = np.array([(i, j) for i in range(200) for j in range(i + 1, 200)
+                      if np.linalg.norm(rest[i] - rest[j]) < 1.5])
+    frames = np.stack([rest + [0.0, 0.0, 2.0 * f] for f in np.linspace(0, 1, 4)])
+    disp, stress = vt.gt_roi_max_medians(frames, edges, [Roi("A", "a", (0, 0, 0), 2.0)])
+    assert disp[0] == pytest.approx(2.0) and abs(stress[0]) < 1e-12
+
+
+@pytest.fixture(scope="module")
+def oracle_run(tmp_path_factory):
+    root = tmp_path_factory.mktemp("oracle")
+    synthesize(root / "synth", SynthesisConfig(condition="pull", magnitude_mm=3.0, n_frames=5,
+                                               scale=0.1, n_surface_samples=8000),
+               progress=False)
+    trial = root / "trial"
+    stages.oracle_source(root / "synth" / "gt.h5", trial / "trajectories.h5",
+                         n_primitives=40_000, noise_mm=0.02)
+    analyze(trial / "trajectories.h5", root / "synth" / "rois.yaml", trial)
+    stages.validate_trial(trial / "tracks.h5", trial / "metrics.h5", root / "synth" / "gt.h5",
+                          root / "synth" / "rois.yaml", root / "v.csv", root / "v_rois.csv",
+                          source="oracle")
+    return root
+
+
+def test_oracle_source_follows_the_ground_truth(oracle_run):
+    traj = read_artifact(oracle_run / "trial" / "trajectories.h5", "trajectories")
+    gt = read_artifact(oracle_run / "synth" / "gt.h5", "synthetic-gt")
+    assert traj.attrs["source_format"] == "oracle"
+    moved = traj["positions"][-1] - traj["positions"][0]
+    assert 2.5 < np.linalg.norm(moved, axis=1).max() < 3.3  # the 3 mm pull, plus noise
+    assert np.allclose(traj["time_s"], gt["time_s"])
+
+
+def test_oracle_validation_shows_the_analysis_adds_little_error(oracle_run):
+    row = pd.read_csv(oracle_run / "v.csv").iloc[0]
+    rois = pd.read_csv(oracle_run / "v_rois.csv")
+    assert row["source"] == "oracle" and row["condition"] == "pull"
+    assert row["precision_1mm"] >= 0.99
+    assert abs(row["displacement_error_mm"]) < 0.05
+    np.testing.assert_allclose(rois["scf_displacement_mm"], rois["gt_displacement_mm"], atol=0.1)
+    assert list(rois["roi"]) == ["R1", "R2", "R3", "R4", "R5"]

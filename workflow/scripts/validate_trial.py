@@ -1,0 +1,15 @@
+"""Snakemake adapter: validate a trial against ground truth (vessel4d.stages.validate_trial)."""
+from vessel4d import stages
+from vessel4d.runner import run_snakemake_stage
+
+run_snakemake_stage(
+    snakemake,
+    stages.validate_trial,
+    snakemake.input.tracks,
+    snakemake.input.metrics,
+    snakemake.input.gt,
+    snakemake.input.rois,
+    snakemake.output.row,
+    snakemake.output.rois,
+    **snakemake.params.options,
+)
