@@ -66,8 +66,12 @@ synthetic:
 # truth and lets them follow the true motion, to measure the error the analysis adds.
 oracle:
   n_primitives: 60000      # primitives sampled area-uniformly on the t = 0 surface
-  noise_mm: 0.02           # per-frame positional noise (std, mm)
+  noise_mm: 0.01           # per-frame positional noise (std, mm); the bulk-control stress floor scales with it
   seed: 0
+
+# Synthetic validation summaries (tables and agreement figures).
+validation:
+  ddof: 0                  # Bland-Altman SD: 0 = population SD (the paper's numbers), 1 = sample SD
 
 # The bundled deforming-tube example (used by the default trial sheet).
 example:

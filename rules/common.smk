@@ -114,6 +114,13 @@ def curation_input(wildcards):
 
 
 
+VALIDATION_TABLES = ["synthetic_validation", "synthetic_validation_supp", "regional_summary",
+                     "scf_ablation"]
+# The tables need pull trials with an oracle (or, later, reconstructed) source.
+HAS_PULL_VALIDATION = any(
+    SYNTHETIC.loc[source, "condition"] == "pull" for source in ORACLE["source"]
+)
+
 ALL_OUTPUTS = [
     *expand("results/trials/{trial}/summary.csv", trial=ANALYSED.index),
     *expand("results/trials/{trial}/metrics.csv", trial=ANALYSED.index),
@@ -122,4 +129,5 @@ ALL_OUTPUTS = [
     *expand("results/synthetic/{trial}/preview_views.png", trial=SYNTHETIC.index),
     *expand("results/synthetic/{trial}/preview_deformation.png", trial=SYNTHETIC.index),
     *expand("results/validation/{trial}.csv", trial=ORACLE.index),
+    *(expand("results/tables/{stem}.csv", stem=VALIDATION_TABLES) if HAS_PULL_VALIDATION else []),
 ]

@@ -14,7 +14,9 @@ rule validate_trial:
         trial=names_regex(ORACLE),
     params:
         options=lambda wildcards: dict(
-            source=TRIALS.loc[wildcards.trial, "source_format"], **config["stress"]
+            trial=wildcards.trial,
+            source=TRIALS.loc[wildcards.trial, "source_format"],
+            **config["stress"],
         ),
         trial="{trial}",
         code=stage_digest("validate"),
@@ -24,3 +26,28 @@ rule validate_trial:
         "../envs/vessel4d.yaml"
     script:
         "../workflow/scripts/validate_trial.py"
+
+
+rule validation_tables:
+    input:
+        rows=expand("results/validation/{trial}.csv", trial=ORACLE.index),
+        rois=expand("results/validation/{trial}_rois.csv", trial=ORACLE.index),
+    output:
+        **{
+            f"{stem}_{ext}": report(
+                f"results/tables/{stem}.{ext}",
+                caption=f"../workflow/report/{stem}.rst",
+                category="Synthetic validation tables",
+            )
+            for stem in VALIDATION_TABLES
+            for ext in ("csv", "tex")
+        },
+    params:
+        options=config["validation"],
+        code=stage_digest("tables"),
+    log:
+        "results/logs/validation_tables.log",
+    conda:
+        "../envs/vessel4d.yaml"
+    script:
+        "../workflow/scripts/validation_tables.py"

@@ -56,7 +56,7 @@ def oracle_run(tmp_path_factory):
     analyze(trial / "trajectories.h5", root / "synth" / "rois.yaml", trial)
     stages.validate_trial(trial / "tracks.h5", trial / "metrics.h5", root / "synth" / "gt.h5",
                           root / "synth" / "rois.yaml", root / "v.csv", root / "v_rois.csv",
-                          source="oracle")
+                          trial="t", source="oracle")
     return root
 
 

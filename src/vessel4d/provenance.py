@@ -31,6 +31,7 @@ STAGE_MODULES: dict[str, tuple[str, ...]] = {
     "oracle": ("vessel4d.synthetic.oracle", "vessel4d.synthetic.phantom"),
     "validate": ("vessel4d.validation.trial", "vessel4d.validation.geometry",
                  "vessel4d.metrics", "vessel4d.geometry", "vessel4d.io.regions"),
+    "tables": ("vessel4d.tables", "vessel4d.validation.agreement"),
     "study": (),
 }
 

@@ -402,7 +402,7 @@ def synthesize_trial(out_dir: PathLike, *, progress: bool = True, **options) -> 
 
 
 def oracle_source(gt_path: PathLike, out: PathLike, *, n_primitives: int = 60_000,
-                  noise_mm: float = 0.02, seed: int = 0) -> None:
+                  noise_mm: float = 0.01, seed: int = 0) -> None:
     """Write the ``oracle`` diagnostic source of a synthetic trial as ``trajectories.h5``.
 
     Primitives sampled on the ground-truth surface follow the true motion (plus
@@ -434,6 +434,7 @@ def validate_trial(
     out_csv: PathLike,
     out_rois_csv: PathLike,
     *,
+    trial: str,
     source: str,
     youngs_modulus_mpa: float = 1.15,
     poisson_ratio: float = 0.5,
@@ -458,8 +459,8 @@ def validate_trial(
         raise InputError(f"{tracks}: {len(tr['time_s'])} frames, but {gt_path} has "
                          f"{len(gt['time_s'])}")
     variant = result.attrs["primary_variant"]
-    row = {"condition": gt.attrs["condition"], "magnitude_mm": gt.attrs["magnitude_mm"],
-           "source": source, "variant": variant}
+    row = {"trial": trial, "condition": gt.attrs["condition"],
+           "magnitude_mm": gt.attrs["magnitude_mm"], "source": source, "variant": variant}
     row.update(vt.geometric_metrics(tr[f"{variant}/vertices"], gt["surface/points"]))
     gt_disp, gt_stress = vt.gt_roi_max_medians(
         gt["mesh/vertices"], gt["mesh/edges"], rois, youngs_modulus_mpa=youngs_modulus_mpa,
@@ -467,7 +468,8 @@ def validate_trial(
     row.update(vt.roi_errors(gt_disp, result[f"{variant}/max_median_displacement_mm"],
                              gt_stress, result[f"{variant}/max_median_stress_mpa"]))
     per_roi = pd.DataFrame({
-        "condition": row["condition"], "magnitude_mm": row["magnitude_mm"], "source": source,
+        "trial": trial, "condition": row["condition"], "magnitude_mm": row["magnitude_mm"],
+        "source": source,
         "roi": names,
         "gt_displacement_mm": gt_disp,
         "scf_displacement_mm": result["scf/max_median_displacement_mm"],
@@ -481,3 +483,46 @@ def validate_trial(
              row["displacement_error_mm"])
     write_csv(pd.DataFrame([row]), out_csv)
     write_csv(per_roi, out_rois_csv)
+
+
+#: Tables of the synthetic validation: file stem -> (builder, caption, label).
+_TABLES = {
+    "synthetic_validation": ("synthetic_validation", "Synthetic validation metrics by "
+                             "deformation condition (Table 1)", "tab:synthetic_validation"),
+    "synthetic_validation_supp": ("synthetic_validation_supp", "Directed and symmetric "
+                                  "Chamfer terms, temporal disagreement and overlap "
+                                  "statistics (Table S1)", "tab:synthetic_validation_supp"),
+    "regional_summary": ("regional_summary", "Max-median ROI displacement (mm) and stress "
+                         "proxy (MPa), GT vs ours, per pull (Table S2)", "tab:regional_summary"),
+    "scf_ablation": ("scf_ablation", "Agreement with and without spatial coherence "
+                     "filtering (Table S3)", "tab:scf_ablation_compare"),
+}
+
+
+def validation_tables(rows: Sequence[PathLike], roi_rows: Sequence[PathLike], out_dir: PathLike,
+                      *, ddof: int = 0) -> None:
+    """Tables 1, S1, S2 and S3 as CSV and LaTeX (booktabs) in ``out_dir``.
+
+    ``ddof`` is the Bland-Altman SD's delta degrees of freedom (paper: 0).
+    """
+    from vessel4d import tables
+
+    trials = pd.concat([pd.read_csv(p) for p in rows], ignore_index=True)
+    per_roi = pd.concat([pd.read_csv(p) for p in roi_rows], ignore_index=True)
+    sources = ", ".join(sorted(set(trials["source"])))
+    built = {
+        "synthetic_validation": tables.synthetic_validation(trials),
+        "synthetic_validation_supp": tables.synthetic_validation_supp(trials),
+        "regional_summary": tables.regional_summary(per_roi),
+        "scf_ablation": tables.scf_ablation(per_roi, ddof=ddof),
+    }
+    out = Path(out_dir)
+    for stem, table in built.items():
+        _, caption, label = _TABLES[stem]
+        write_csv(table, out / f"{stem}.csv")
+        caption = f"{caption}; SYNTHETIC data, reconstruction source: {sources}"
+        if "oracle" in sources:
+            caption += " (oracle = diagnostic of the analysis alone, not a reconstruction)"
+        with atomic_path(out / f"{stem}.tex") as tmp:
+            Path(tmp).write_text(tables.to_booktabs(table, caption=caption, label=label),
+                                 encoding="utf-8")

@@ -79,6 +79,12 @@ properties:
       noise_mm: {type: number, minimum: 0}
       seed: {type: integer, minimum: 0}
     required: [n_primitives, noise_mm, seed]
+  validation:
+    type: object
+    additionalProperties: false
+    properties:
+      ddof: {enum: [0, 1]}
+    required: [ddof]
   example:
     type: object
     additionalProperties: false
@@ -86,4 +92,4 @@ properties:
       n_frames: {type: integer, minimum: 2}
       seed: {type: integer, minimum: 0}
     required: [n_frames, seed]
-required: [trials, filter, cluster, graph, coherence, stress, metrics, synthetic, oracle, example]
+required: [trials, filter, cluster, graph, coherence, stress, metrics, synthetic, oracle, validation, example]

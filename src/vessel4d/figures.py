@@ -1,0 +1,768 @@
+"""Paper figures (PNG) of the validation and analysis results.
+
+Every function takes arrays (the caller reads the artifacts) and writes exactly one
+PNG, atomically. Output is deterministic: the same inputs give a byte-identical
+file (no timestamp or software tag in the PNG, fixed layout, stable draw order).
+Figures are sized for a printed page (at most about 7.5 in wide, fonts >= 8 pt), so
+they stay readable when placed at 100 % in a double-column layout.
+
+Figures of synthetic data carry ``"SYNTHETIC: "`` in front of their title
+(``synthetic=True``, the default), so that a preview can never be mistaken for a
+result on the physical phantom.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from vessel4d.errors import InputError
+
+__all__ = [
+    "plot_agreement",
+    "plot_graph_maps",
+    "plot_heatmaps",
+    "plot_regional_bars",
+    "plot_stress_histogram",
+]
+
+#: Default resolution of the PNGs (dots per inch); figure sizes are in inches.
+DPI = 300
+
+# Font sizes in points; the smallest (8 pt) is the floor for a printed figure.
+_RC = {
+    "font.size": 9,
+    "axes.titlesize": 9,
+    "axes.labelsize": 9,
+    "xtick.labelsize": 8,
+    "ytick.labelsize": 8,
+    "legend.fontsize": 8,
+    "figure.titlesize": 10,
+    # Text as paths is not needed for PNG; keep the default hinting deterministic.
+    "axes.unicode_minus": True,
+}
+
+_AXIS_NAMES = ("x", "y", "z")
+_PAGE_WIDTH_IN = 7.2  # a double-column figure
+
+
+# ----------------------------------------------------------------------- helpers
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path, dpi: int) -> None:
+    from vessel4d.io import atomic_path
+
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=dpi, metadata={"Software": None})
+
+
+def _title(title: str, synthetic: bool) -> str:
+    # A title that already says so is not prefixed twice.
+    if synthetic and not str(title).upper().startswith("SYNTHETIC"):
+        return f"SYNTHETIC: {title}"
+    return str(title)
+
+
+def fmt3(value: float, *, trailing_zeros: bool = True) -> str:
+    """``value`` with 3 significant digits (``1.90``, ``0.0280``, ``123``, ``n/a``).
+
+    ``trailing_zeros=False`` drops trailing zeros (``1.9``, ``0.028``) where space
+    is short.
+    """
+    value = float(value)
+    if not math.isfinite(value):
+        return "n/a"
+    if not trailing_zeros:
+        return f"{value:.3g}"
+    text = f"{value:#.3g}"
+    # '#' keeps trailing zeros (1.90) but leaves a bare point on integers (123.).
+    return text.rstrip(".") if "e" not in text else text
+
+
+def _num(value: float, *, trailing_zeros: bool = True) -> str:
+    # fmt3 with a typographic minus, as on the tick labels.
+    return fmt3(value, trailing_zeros=trailing_zeros).replace("-", "\u2212")
+
+
+def _vector(values, name: str) -> np.ndarray:
+    arr = np.asarray(values, dtype=np.float64)
+    if arr.ndim != 1:
+        raise InputError(f"{name} must be a 1-D array, got shape {arr.shape}")
+    return arr
+
+
+def _projection_axes(axes) -> tuple[int, int]:
+    try:
+        a, b = (int(k) for k in axes)
+    except (TypeError, ValueError):
+        raise InputError(f"axes must be two world axes out of 0, 1, 2, got {axes!r}") from None
+    if a == b or not {a, b} <= {0, 1, 2}:
+        raise InputError(f"axes must be two distinct world axes out of 0, 1, 2, got {axes!r}")
+    return a, b
+
+
+def _text_color(rgba) -> str:
+    # Relative luminance decides black or white annotation text for contrast.
+    r, g, b = rgba[:3]
+    return "black" if 0.2126 * r + 0.7152 * g + 0.0722 * b > 0.5 else "white"
+
+
+def _overlap(a, b) -> float:
+    w = min(a[2], b[2]) - max(a[0], b[0])
+    h = min(a[3], b[3]) - max(a[1], b[1])
+    return w * h if w > 0 and h > 0 else 0.0
+
+
+def _place_point_labels(fig, ax, x, y, labels, *, obstacles=(), fontsize: float = 8,
+                        marker_pt: float = 3.0) -> None:
+    """Label scatter points, choosing per label the offset that overlaps least.
+
+    The figure layout is computed first and then frozen, so the pixel boxes used
+    here are the ones that end up in the file. Candidates are the 8 compass
+    directions at growing distances (far ones get a leader line); the cost is the
+    overlap with labels placed so far, other points, ``obstacles`` (pixel extents)
+    and the outside of the axes, plus a small price for distance. Greedy and in
+    input order, hence deterministic.
+    """
+    fig.canvas.draw()
+    fig.set_layout_engine("none")
+    renderer = fig.canvas.get_renderer()
+    px = fig.dpi / 72.0
+    centres = ax.transData.transform(np.column_stack([x, y]))
+    r = marker_pt * px
+    point_boxes = [(cx - r, cy - r, cx + r, cy + r) for cx, cy in centres]
+    frame = ax.bbox.extents
+    placed = [tuple(o) for o in obstacles]
+    candidates = []
+    for dist in (4.0, 9.0, 16.0, 25.0, 36.0):
+        for ang in range(0, 360, 45):
+            c, s = math.cos(math.radians(ang)), math.sin(math.radians(ang))
+            ha = "left" if c > 0.3 else "right" if c < -0.3 else "center"
+            va = "bottom" if s > 0.3 else "top" if s < -0.3 else "center"
+            candidates.append((dist * c, dist * s, ha, va, dist))
+    for k, label in enumerate(labels):
+        probe = ax.text(0, 0, label, fontsize=fontsize)
+        extent = probe.get_window_extent(renderer)
+        probe.remove()
+        w, h = extent.width, extent.height
+        best = None
+        for dx, dy, ha, va, dist in candidates:
+            ax0 = centres[k, 0] + dx * px
+            ay0 = centres[k, 1] + dy * px
+            x0 = {"left": ax0, "right": ax0 - w, "center": ax0 - w / 2}[ha]
+            y0 = {"bottom": ay0, "top": ay0 - h, "center": ay0 - h / 2}[va]
+            box = (x0, y0, x0 + w, y0 + h)
+            cost = 10.0 * sum(_overlap(box, p) for p in placed)
+            cost += 10.0 * sum(_overlap(box, p) for j, p in enumerate(point_boxes) if j != k)
+            cost += 40.0 * (w * h - _overlap(box, frame))  # text leaving the axes is worst
+            cost += 0.02 * dist * w * h
+            if best is None or cost < best[0] - 1e-9:
+                best = (cost, dx, dy, ha, va, dist, box)
+        _, dx, dy, ha, va, dist, box = best
+        leader = ({"arrowstyle": "-", "lw": 0.4, "color": "0.55", "shrinkA": 0,
+                   "shrinkB": marker_pt} if dist > 8 else None)
+        ax.annotate(label, (x[k], y[k]), xytext=(dx, dy), textcoords="offset points",
+                    ha=ha, va=va, fontsize=fontsize, color="0.15", arrowprops=leader,
+                    zorder=4)
+        placed.append(box)
+
+
+# ------------------------------------------------------------------- agreement
+
+
+def agreement_stats(reference, measured, *, ddof: int = 0) -> dict:
+    """OLS fit and Bland-Altman statistics of ``measured`` against ``reference``.
+
+    Parameters
+    ----------
+    reference, measured : array_like, shape (n,)
+        Paired values (GT and reconstruction), same unit.
+    ddof : int
+        Delta degrees of freedom of the SD of the differences (paper: 0).
+
+    Returns
+    -------
+    stats : dict
+        ``slope``, ``intercept`` (unit of the data), ``r2`` of the OLS line
+        ``measured = slope * reference + intercept``; ``bias`` = mean(measured -
+        reference), ``sd`` of the differences, ``lower``/``upper`` = bias -/+ 1.96 sd
+        (limits of agreement); ``n``.
+    """
+    x = _vector(reference, "reference")
+    y = _vector(measured, "measured")
+    if x.shape != y.shape:
+        raise InputError(f"reference and measured must have the same length, "
+                         f"got {x.size} and {y.size}")
+    if x.size < 2:
+        raise InputError(f"agreement needs at least 2 pairs, got {x.size}")
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
+        raise InputError("reference and measured must be finite")
+    if not 0 <= int(ddof) < x.size:
+        raise InputError(f"ddof must be in [0, n) = [0, {x.size}), got {ddof}")
+    if np.ptp(x) == 0:
+        raise InputError("reference values are all equal: no regression line")
+    slope, intercept = np.polyfit(x, y, 1)
+    residual = y - (slope * x + intercept)
+    ss_tot = float(np.sum((y - y.mean()) ** 2))
+    r2 = 1.0 - float(np.sum(residual ** 2)) / ss_tot if ss_tot > 0 else float("nan")
+    diff = y - x
+    bias = float(diff.mean())
+    sd = float(diff.std(ddof=int(ddof)))
+    return {"slope": float(slope), "intercept": float(intercept), "r2": r2,
+            "bias": bias, "sd": sd, "lower": bias - 1.96 * sd, "upper": bias + 1.96 * sd,
+            "n": int(x.size)}
+
+
+def plot_agreement(reference, measured, labels, path, *, quantity: str, unit: str,
+                   ddof: int = 0, title: str, synthetic: bool = True,
+                   dpi: int = DPI) -> dict:
+    """Correlation and Bland-Altman panels of reconstruction against ground truth.
+
+    Parameters
+    ----------
+    reference : array_like, shape (n,)
+        Ground-truth values (e.g. ROI displacement per condition), in ``unit``.
+    measured : array_like, shape (n,)
+        Reconstructed ("Ours") values of the same pairs, in ``unit``.
+    labels : sequence of str, length n, or None
+        Point labels (e.g. ``"R1 3mm"``); None draws no labels.
+    path : path-like
+        PNG to write.
+    quantity : str
+        Name of the quantity for the axis labels (e.g. ``"Displacement"``).
+    unit : str
+        Unit of the values (e.g. ``"mm"``).
+    ddof : int
+        Delta degrees of freedom of the SD of the differences (paper: 0).
+    title : str
+    synthetic : bool
+        Prefix the title with ``"SYNTHETIC: "``.
+    dpi : int
+        Resolution of the PNG.
+
+    Returns
+    -------
+    stats : dict
+        See :func:`agreement_stats`: ``slope``, ``intercept``, ``r2``, ``bias``,
+        ``sd``, ``lower``, ``upper``, ``n``.
+
+    Raises
+    ------
+    ValueError
+        (:class:`~vessel4d.errors.InputError`) on mismatched lengths, fewer than 2
+        pairs, non-finite values or a bad ``ddof``.
+    """
+    stats = agreement_stats(reference, measured, ddof=ddof)
+    x = np.asarray(reference, dtype=np.float64)
+    y = np.asarray(measured, dtype=np.float64)
+    if labels is not None:
+        labels = [str(s) for s in labels]
+        if len(labels) != x.size:
+            raise InputError(f"labels must have one entry per pair ({x.size}), "
+                             f"got {len(labels)}")
+    plt = _pyplot()
+    with plt.rc_context(_RC):
+        fig, (ax_a, ax_b) = plt.subplots(1, 2, figsize=(_PAGE_WIDTH_IN, 3.5), dpi=dpi,
+                                         layout="constrained")
+        try:
+            # (A) correlation, on a square frame so the identity line is the diagonal.
+            lo = min(x.min(), y.min())
+            hi = max(x.max(), y.max())
+            pad = 0.08 * (hi - lo) if hi > lo else 1.0
+            lim = (lo - pad, hi + pad)
+            ax_a.plot(lim, lim, ls="--", color="0.5", lw=1.0, label="identity", zorder=1)
+            fit = np.array(lim)
+            ax_a.plot(fit, stats["slope"] * fit + stats["intercept"], color="C3", lw=1.2,
+                      label="OLS fit", zorder=2)
+            ax_a.scatter(x, y, s=18, color="C0", edgecolors="white", linewidths=0.4,
+                         zorder=3)
+            ax_a.set_xlim(lim)
+            ax_a.set_ylim(lim)
+            ax_a.set_aspect("equal", adjustable="box")
+            ax_a.set_xlabel(f"{quantity} GT ({unit})")
+            ax_a.set_ylabel(f"{quantity} Ours ({unit})")
+            ax_a.set_title("(A) Correlation", loc="left")
+            r2 = "n/a" if not math.isfinite(stats["r2"]) else f"{stats['r2']:.3f}"
+            box = ax_a.text(
+                0.03, 0.97,
+                f"slope = {_num(stats['slope'])}\n"
+                f"intercept = {_num(stats['intercept'])} {unit}\n"
+                f"$R^2$ = {r2}   (n = {stats['n']})",
+                transform=ax_a.transAxes, ha="left", va="top", fontsize=8,
+                bbox={"boxstyle": "round,pad=0.3", "fc": "white", "ec": "0.7", "alpha": 0.9},
+                zorder=5)
+            legend = ax_a.legend(loc="lower right", frameon=True, framealpha=0.9)
+
+            # (B) Bland-Altman.
+            mean_pair = 0.5 * (x + y)
+            diff = y - x
+            ax_b.scatter(mean_pair, diff, s=18, color="C0", edgecolors="white",
+                         linewidths=0.4, zorder=3)
+            lines = (("bias", stats["bias"], "-", "C3"),
+                     ("+1.96 SD", stats["upper"], "--", "0.35"),
+                     ("\u22121.96 SD", stats["lower"], "--", "0.35"))
+            for name, value, ls, color in lines:
+                ax_b.axhline(value, ls=ls, color=color, lw=1.0, zorder=2)
+            span = max(stats["upper"], diff.max()) - min(stats["lower"], diff.min())
+            span = span if span > 0 else 1.0
+            ax_b.set_ylim(min(stats["lower"], diff.min()) - 0.12 * span,
+                          max(stats["upper"], diff.max()) + 0.18 * span)
+            ax_b.margins(x=0.08)
+            # Values beside the frame, never on top of a data point.
+            for name, value, ls, color in lines:
+                ax_b.annotate(f"{name}\n{_num(value)} {unit}", (1.0, value),
+                              xycoords=("axes fraction", "data"), xytext=(3, 0),
+                              textcoords="offset points", ha="left", va="center",
+                              fontsize=8, color=color, annotation_clip=False)
+            ax_b.set_xlabel(f"{quantity}, mean of GT and Ours ({unit})")
+            ax_b.set_ylabel(f"{quantity}, Ours \u2212 GT ({unit})")
+            ax_b.set_title(f"(B) Bland\u2013Altman (SD with ddof = {int(ddof)})", loc="left")
+            fig.suptitle(_title(title, synthetic))
+            if labels is not None:
+                fig.canvas.draw()
+                renderer = fig.canvas.get_renderer()
+                obstacles = [box.get_window_extent(renderer).extents,
+                             legend.get_window_extent(renderer).extents]
+                _place_point_labels(fig, ax_a, x, y, labels, obstacles=obstacles)
+            _save(fig, path, dpi)
+        finally:
+            plt.close(fig)
+    return stats
+
+
+# -------------------------------------------------------------------- heatmaps
+
+
+def plot_heatmaps(conditions, matrices, path, *, title: str, synthetic: bool = True,
+                  cmap: str = "viridis", dpi: int = DPI) -> None:
+    """Cross-condition matrices (reconstruction x GT), one annotated panel each.
+
+    Parameters
+    ----------
+    conditions : sequence of str, length n
+        Condition labels (e.g. ``["1 mm", ..., "5 mm"]``).
+    matrices : mapping of str to array_like, shape (n, n)
+        Panel name (units inside it, e.g. ``"CD (mm)"``) -> matrix whose entry
+        ``[i, j]`` compares the reconstruction of condition i with the GT of
+        condition j. Panels are drawn in mapping order. NaN cells show ``n/a``.
+    path : path-like
+        PNG to write.
+    title : str
+    synthetic : bool
+        Prefix the title with ``"SYNTHETIC: "``.
+    cmap : str
+        Matplotlib colormap of every panel.
+    dpi : int
+        Resolution of the PNG.
+
+    Raises
+    ------
+    ValueError
+        (:class:`~vessel4d.errors.InputError`) if there are no matrices or a matrix
+        is not (n, n).
+    """
+    conditions = [str(c) for c in conditions]
+    n = len(conditions)
+    if n == 0:
+        raise InputError("conditions must not be empty")
+    if not isinstance(matrices, Mapping) or len(matrices) == 0:
+        raise InputError("matrices must be a non-empty mapping name -> (n, n) array")
+    mats = {}
+    for name, m in matrices.items():
+        arr = np.asarray(m, dtype=np.float64)
+        if arr.shape != (n, n):
+            raise InputError(f"matrix {name!r} must be ({n}, {n}) for {n} conditions, "
+                             f"got {arr.shape}")
+        mats[str(name)] = arr
+    texts = {name: [[_num(v, trailing_zeros=False) for v in row] for row in arr]
+             for name, arr in mats.items()}
+    longest = max(len(t) for rows_ in texts.values() for row in rows_ for t in row)
+    # A cell must hold its number at 8 pt (a digit is ~0.052 in wide) with a margin.
+    cell = max(0.3, 0.052 * longest + 0.12)
+    panel_w = max(n * cell, 1.3) + 0.3
+    ylab_w = 0.052 * max(len(c) for c in conditions) + 0.45
+    npanel = len(mats)
+    # Side by side while they fit on the page width, else wrapped into rows.
+    ncols = max(1, min(npanel, int((_PAGE_WIDTH_IN + 0.3 - ylab_w) // panel_w)))
+    nrows = math.ceil(npanel / ncols)
+    figsize = (ylab_w + ncols * panel_w, nrows * (n * cell + 1.55) + 0.35)
+    plt = _pyplot()
+    import matplotlib.colors as mcolors
+
+    with plt.rc_context(_RC):
+        fig, axs = plt.subplots(nrows, ncols, figsize=figsize, dpi=dpi,
+                                layout="constrained", squeeze=False)
+        try:
+            for k, ax in enumerate(axs.ravel()):
+                if k >= npanel:
+                    ax.set_axis_off()
+                    continue
+                name, arr = list(mats.items())[k]
+                finite = arr[np.isfinite(arr)]
+                vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0, 1)
+                if vmax <= vmin:
+                    vmax = vmin + 1.0
+                norm = mcolors.Normalize(vmin=vmin, vmax=vmax)
+                colormap = plt.get_cmap(cmap).with_extremes(bad="0.85")
+                image = ax.imshow(np.ma.masked_invalid(arr), cmap=colormap, norm=norm,
+                                  interpolation="nearest", aspect="equal")
+                for i in range(n):
+                    for j in range(n):
+                        v = arr[i, j]
+                        color = _text_color(colormap(norm(v))) if np.isfinite(v) else "black"
+                        ax.text(j, i, texts[name][i][j], ha="center", va="center",
+                                fontsize=8, color=color)
+                # Column labels on top, like a table header; the colour bar goes below.
+                ax.xaxis.tick_top()
+                ax.xaxis.set_label_position("top")
+                ax.set_xticks(range(n), conditions)
+                ax.set_yticks(range(n), conditions)
+                ax.tick_params(length=2)
+                ax.set_xlabel("GT condition")
+                if k % ncols == 0:
+                    ax.set_ylabel("Reconstruction condition")
+                else:
+                    ax.tick_params(labelleft=False)
+                ax.set_title(name)
+                fig.colorbar(image, ax=ax, location="bottom", label=name, shrink=0.95,
+                             aspect=18, pad=0.03)
+            fig.suptitle(_title(title, synthetic))
+            _save(fig, path, dpi)
+        finally:
+            plt.close(fig)
+
+
+# ------------------------------------------------------------------ graph maps
+
+
+def _check_panel(k: int, panel) -> tuple[str, np.ndarray, np.ndarray, np.ndarray, str]:
+    if not isinstance(panel, Mapping):
+        raise InputError(f"panel {k} must be a dict, got {type(panel).__name__}")
+    missing = {"points", "edges"} - set(panel)
+    if missing:
+        raise InputError(f"panel {k} lacks {sorted(missing)}")
+    has_v = panel.get("vertex_values") is not None
+    has_e = panel.get("edge_values") is not None
+    if has_v == has_e:
+        raise InputError(f"panel {k} needs exactly one of 'vertex_values' and "
+                         f"'edge_values'")
+    points = np.asarray(panel["points"], dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise InputError(f"panel {k}: points must be (K, 3) in mm, got {points.shape}")
+    if not np.all(np.isfinite(points)):
+        raise InputError(f"panel {k}: points must be finite")
+    edges = np.asarray(panel["edges"])
+    if edges.size == 0:
+        edges = edges.reshape(0, 2)
+    if edges.ndim != 2 or edges.shape[1] != 2 or not np.issubdtype(edges.dtype, np.integer):
+        raise InputError(f"panel {k}: edges must be an integer (E, 2) array, "
+                         f"got {edges.dtype} {edges.shape}")
+    if edges.size and (edges.min() < 0 or edges.max() >= len(points)):
+        raise InputError(f"panel {k}: edge indices must be in [0, K) = [0, {len(points)})")
+    kind = "vertex" if has_v else "edge"
+    values = np.asarray(panel[f"{kind}_values"], dtype=np.float64)
+    expected = len(points) if kind == "vertex" else len(edges)
+    letter = "K" if kind == "vertex" else "E"
+    if values.shape != (expected,):
+        raise InputError(f"panel {k}: {kind}_values must have shape ({letter},) = "
+                         f"({expected},), got {values.shape}")
+    if np.any(values < 0):
+        raise InputError(f"panel {k}: {kind}_values must be >= 0 (magnitudes)")
+    return str(panel.get("title", "")), points, edges.astype(np.int64), values, kind
+
+
+def plot_graph_maps(panels, path, *, quantity: str, unit: str, vmax: float | None = None,
+                    axes=(0, 1), title: str, synthetic: bool = True,
+                    ncols: int | None = None, cmap: str = "viridis",
+                    dpi: int = DPI) -> None:
+    """Edge-graph maps coloured by a per-edge or per-vertex magnitude, shared scale.
+
+    Parameters
+    ----------
+    panels : sequence of dict
+        One dict per panel: ``"title"`` (str), ``"points"`` (K, 3) vertex positions
+        in mm, ``"edges"`` (E, 2) int vertex index pairs, and exactly one of
+        ``"vertex_values"`` (K,) or ``"edge_values"`` (E,), >= 0, in ``unit``
+        (NaN values are not drawn). Edge values colour the edges; vertex values
+        colour the vertices over thin grey edges.
+    path : path-like
+        PNG to write.
+    quantity : str
+        Name for the colour bar (e.g. ``"|u|"`` or ``"stress proxy |σ_e|"``).
+    unit : str
+        Unit of the values (e.g. ``"mm"``, ``"MPa"``).
+    vmax : float or None
+        Top of the shared colour scale [0, vmax]; None takes the maximum over all
+        panels. Larger values saturate (the colour bar then shows an arrow).
+    axes : pair of int
+        World axes projected onto the page x and y (default x-y).
+    title : str
+    synthetic : bool
+        Prefix the title with ``"SYNTHETIC: "``.
+    ncols : int or None
+        Panels per row; None puts up to 5 in one row and wraps more into rows of
+        equal length.
+    cmap : str
+        Matplotlib colormap.
+    dpi : int
+        Resolution of the PNG.
+
+    Raises
+    ------
+    ValueError
+        (:class:`~vessel4d.errors.InputError`) on a malformed panel (e.g. values
+        whose length is not K or E), bad ``axes``, ``ncols`` or ``vmax``.
+    """
+    if len(panels) == 0:
+        raise InputError("panels must not be empty")
+    checked = [_check_panel(k, p) for k, p in enumerate(panels)]
+    a, b = _projection_axes(axes)
+    n = len(checked)
+    # One mm scale for every panel: the union box of all graphs.
+    allpts = np.concatenate([p[:, [a, b]] for _, p, _, _, _ in checked])
+    lo, hi = allpts.min(axis=0), allpts.max(axis=0)
+    pad = np.maximum(0.04 * (hi - lo).max(), 0.5)
+    lo, hi = lo - pad, hi + pad
+    aspect = float((hi[1] - lo[1]) / (hi[0] - lo[0]))  # panel height / width
+    if ncols is None:
+        if aspect < 0.35:
+            # A graph much wider than tall is unreadable in a narrow column: stack.
+            ncols = 1
+        else:
+            rows = math.ceil(n / 5)
+            ncols = math.ceil(n / rows)
+    ncols = int(ncols)
+    if ncols < 1:
+        raise InputError(f"ncols must be >= 1, got {ncols}")
+    ncols = min(ncols, n)
+    rows = math.ceil(n / ncols)
+    if vmax is None:
+        maxima = [np.nanmax(v) for _, _, _, v, _ in checked if np.any(np.isfinite(v))]
+        vmax = max(maxima) if maxima else 0.0
+        # All-zero data still needs a non-degenerate scale; zero stays the low colour.
+        vmax = float(vmax) if vmax > 0 else 1.0
+    elif not (math.isfinite(vmax) and vmax > 0):
+        raise InputError(f"vmax must be finite and > 0, got {vmax}")
+    vmax = float(vmax)
+    saturated = any(np.nanmax(v, initial=0.0) > vmax for _, _, _, v, _ in checked)
+
+    # Panel size in inches: as wide as the page allows, no taller than 4 in.
+    panel_w = min((_PAGE_WIDTH_IN - 1.1) / ncols, 3.0 if ncols > 1 else 6.1)
+    if panel_w * aspect > 4.0:
+        panel_w = 4.0 / aspect
+    # The frame is narrower than its cell by the tick labels (~0.35 in).
+    panel_h = max((panel_w - 0.35) * aspect, 0.35)
+    # A short figure cannot hold an upright colour-bar label: put the bar below.
+    below = rows * (panel_h + 0.55) < 1.9
+    figsize = (panel_w * ncols + (0.7 if below else 1.1),
+               rows * (panel_h + 0.55) + 0.6 + (0.75 if below else 0.0))
+
+    plt = _pyplot()
+    import matplotlib.colors as mcolors
+    from matplotlib.collections import LineCollection
+    from matplotlib.ticker import MaxNLocator
+
+    norm = mcolors.Normalize(vmin=0.0, vmax=vmax)
+    colormap = plt.get_cmap(cmap)
+    with plt.rc_context(_RC):
+        fig, axs = plt.subplots(rows, ncols, figsize=figsize, dpi=dpi, layout="constrained",
+                                squeeze=False, sharex=True, sharey=True)
+        try:
+            used = []
+            for k, ax in enumerate(axs.ravel()):
+                if k >= n:
+                    ax.set_axis_off()
+                    continue
+                used.append(ax)
+                name, points, edges, values, kind = checked[k]
+                xy = points[:, [a, b]]
+                if kind == "edge":
+                    # Hot edges last, so a hotspot is not hidden under cold edges.
+                    order = np.argsort(values, kind="stable")
+                    lc = LineCollection(xy[edges[order]], array=values[order], cmap=colormap,
+                                        norm=norm, linewidths=0.6, capstyle="round")
+                    ax.add_collection(lc)
+                else:
+                    ax.add_collection(LineCollection(xy[edges], colors="0.8", linewidths=0.3))
+                    order = np.argsort(values, kind="stable")
+                    ax.scatter(xy[order, 0], xy[order, 1], c=values[order], cmap=colormap,
+                               norm=norm, s=4, linewidths=0, plotnonfinite=False)
+                ax.set_xlim(lo[0], hi[0])
+                ax.set_ylim(lo[1], hi[1])
+                ax.set_aspect("equal", adjustable="box")
+                ax.set_title(name)
+                # Few ticks: panels can be short, and 8 pt labels must not collide.
+                ax.xaxis.set_major_locator(MaxNLocator(5 if panel_w > 2.5 else 3))
+                ax.yaxis.set_major_locator(MaxNLocator(max(2, min(5, int(panel_h / 0.3)))))
+                if k // ncols == rows - 1 or k + ncols >= n:
+                    ax.set_xlabel(f"{_AXIS_NAMES[a]} (mm)")
+                    ax.tick_params(labelbottom=True)
+                if k % ncols == 0:
+                    ax.set_ylabel(f"{_AXIS_NAMES[b]} (mm)")
+            mappable = plt.cm.ScalarMappable(norm=norm, cmap=colormap)
+            fig.colorbar(mappable, ax=used, label=f"{quantity} ({unit})",
+                         extend="max" if saturated else "neither",
+                         location="bottom" if below else "right",
+                         shrink=0.6 if below else 0.9, aspect=30 if below else 20)
+            fig.suptitle(_title(title, synthetic))
+            _save(fig, path, dpi)
+        finally:
+            plt.close(fig)
+
+
+# ------------------------------------------------------------ stress histogram
+
+
+def plot_stress_histogram(values_mpa, path, *, title: str, synthetic: bool = True,
+                          bins: int = 60, dpi: int = DPI) -> dict:
+    """Histogram of stress-proxy magnitudes ``|sigma_e|`` with a log count axis.
+
+    Parameters
+    ----------
+    values_mpa : array_like, any shape (e.g. (E,) or (T, E))
+        ``|sigma_e|`` in MPa (>= 0, finite), flattened. A relative, surface-based
+        comparative metric, not absolute wall stress.
+    path : path-like
+        PNG to write.
+    title : str
+    synthetic : bool
+        Prefix the title with ``"SYNTHETIC: "``.
+    bins : int
+        Number of equal-width bins over [0, max].
+    dpi : int
+        Resolution of the PNG.
+
+    Returns
+    -------
+    stats : dict
+        ``median``, ``p90`` (90th percentile, linear interpolation) and ``max``,
+        in MPa.
+
+    Raises
+    ------
+    ValueError
+        (:class:`~vessel4d.errors.InputError`) on empty, negative or non-finite
+        values or ``bins < 1``.
+    """
+    v = np.asarray(values_mpa, dtype=np.float64).ravel()
+    if v.size == 0:
+        raise InputError("values_mpa must not be empty")
+    if not np.all(np.isfinite(v)):
+        raise InputError("values_mpa must be finite")
+    if np.any(v < 0):
+        raise InputError("values_mpa must be magnitudes |sigma_e| >= 0 (MPa)")
+    if int(bins) < 1:
+        raise InputError(f"bins must be >= 1, got {bins}")
+    stats = {"median": float(np.median(v)), "p90": float(np.percentile(v, 90)),
+             "max": float(v.max())}
+    plt = _pyplot()
+    with plt.rc_context(_RC):
+        fig, ax = plt.subplots(figsize=(3.5, 2.8), dpi=dpi, layout="constrained")
+        try:
+            top = stats["max"] if stats["max"] > 0 else 1.0
+            ax.hist(v, bins=int(bins), range=(0.0, top), log=True, color="0.55",
+                    edgecolor="none")
+            for key, name, ls, color in (("median", "median", "--", "C0"),
+                                         ("p90", "p90", "-.", "C1"),
+                                         ("max", "max", ":", "C3")):
+                ax.axvline(stats[key], ls=ls, color=color, lw=1.2,
+                           label=f"{name} {fmt3(stats[key])} MPa")
+            ax.set_xlim(0.0, top * 1.04)
+            ax.set_xlabel(r"stress proxy $|\sigma_e|$ (MPa)")
+            ax.set_ylabel("count (log scale)")
+            ax.legend(loc="upper right", title=f"n = {v.size}", title_fontsize=8)
+            ax.set_title(_title(title, synthetic), fontsize=9)
+            _save(fig, path, dpi)
+        finally:
+            plt.close(fig)
+    return stats
+
+
+# --------------------------------------------------------------- regional bars
+
+
+def plot_regional_bars(rois, groups, path, *, quantity: str, unit: str, title: str,
+                       synthetic: bool = True, dpi: int = DPI) -> None:
+    """Grouped bars of a regional summary: one cluster per ROI, one bar per group.
+
+    Parameters
+    ----------
+    rois : sequence of str, length R
+        ROI names on the x axis (e.g. ``["R1", ..., "R5"]``).
+    groups : mapping of str to array_like, shape (R,)
+        Legend label -> one value per ROI (e.g. ``{"GT 3 mm": ..., "Ours 3 mm":
+        ...}``), in ``unit``; drawn in mapping order. NaN shows ``n/a``.
+    path : path-like
+        PNG to write.
+    quantity : str
+        Name for the y label.
+    unit : str
+    title : str
+    synthetic : bool
+        Prefix the title with ``"SYNTHETIC: "``.
+    dpi : int
+        Resolution of the PNG.
+
+    Raises
+    ------
+    ValueError
+        (:class:`~vessel4d.errors.InputError`) if there are no ROIs or groups, or a
+        group's length is not R.
+    """
+    rois = [str(r) for r in rois]
+    R = len(rois)
+    if R == 0:
+        raise InputError("rois must not be empty")
+    if not isinstance(groups, Mapping) or len(groups) == 0:
+        raise InputError("groups must be a non-empty mapping label -> (R,) values")
+    data = {}
+    for label, vals in groups.items():
+        arr = np.asarray(vals, dtype=np.float64)
+        if arr.shape != (R,):
+            raise InputError(f"group {label!r} must have one value per ROI, shape ({R},), "
+                             f"got {arr.shape}")
+        data[str(label)] = arr
+    G = len(data)
+    width = 0.8 / G
+    # Labels are turned upright when a bar is too narrow for a horizontal number.
+    figw = min(_PAGE_WIDTH_IN, max(3.5, 0.45 * R * G + 1.2))
+    vertical = (figw - 1.0) / (R * G) < 0.42
+    allv = np.concatenate(list(data.values()))
+    finite = allv[np.isfinite(allv)]
+    hi = max(float(finite.max()), 0.0) if finite.size else 1.0
+    lo = min(float(finite.min()), 0.0) if finite.size else 0.0
+    span = (hi - lo) if hi > lo else 1.0
+    headroom = 0.28 if vertical else 0.14
+    plt = _pyplot()
+    with plt.rc_context(_RC):
+        fig, ax = plt.subplots(figsize=(figw, 3.0), dpi=dpi, layout="constrained")
+        try:
+            x = np.arange(R)
+            for g, (label, arr) in enumerate(data.items()):
+                bars = ax.bar(x + (g - (G - 1) / 2) * width, np.nan_to_num(arr, nan=0.0),
+                              width * 0.95, label=label, color=f"C{g % 10}")
+                ax.bar_label(bars, labels=[_num(v) for v in arr], padding=2, fontsize=8,
+                             rotation=90 if vertical else 0)
+            ax.set_xticks(x, rois)
+            ax.set_ylim(lo - (0.1 * span if lo < 0 else 0.0), hi + headroom * span)
+            ax.axhline(0.0, color="0.3", lw=0.6)
+            ax.set_ylabel(f"{quantity} ({unit})")
+            ax.set_xlabel("region of interest")
+            # Legend in a row above the frame: inside it would cover bars or labels.
+            ax.legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), ncols=min(G, 5),
+                      frameon=False, borderaxespad=0.2)
+            fig.suptitle(_title(title, synthetic))
+            _save(fig, path, dpi)
+        finally:
+            plt.close(fig)

@@ -1,0 +1,83 @@
+"""Validation tables from per-trial rows: layout, values, agreement, LaTeX."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats
+
+from vessel4d import tables
+
+
+def _trial_rows():
+    rows = []
+    for condition, magnitude in (("pull", 2.0), ("bulk", 14.0), ("pull", 1.0)):
+        row = {"trial": f"t_{condition}_{magnitude:g}", "condition": condition,
+               "magnitude_mm": magnitude, "source": "oracle", "variant": "scf",
+               "cd_p2g_mm": 0.1, "cd_g2p_mm": 0.6, "cd_mm": 0.7, "cd_norm": 7.0,
+               "delta_cd_mm": 0.01, "delta_cd_rel": 0.5, "displacement_error_mm": 0.01,
+               "displacement_error_mm_abs": 0.02, "displacement_error_pct": 1.0,
+               "displacement_error_pct_abs": 2.0, "stress_bias_mpa": -0.01,
+               "stress_bias_mpa_abs": 0.01}
+        for tau in (1, 2, 3):
+            row.update({f"precision_{tau}mm": 0.9 + tau / 100, f"recall_{tau}mm": 0.5 + tau / 10,
+                        f"fscore_{tau}mm": 0.6})
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _roi_rows():
+    rng = np.random.default_rng(0)
+    rows = []
+    for magnitude in (1.0, 2.0, 3.0):
+        for roi in ("R1", "R2"):
+            gt_d, gt_s = magnitude * (1 if roi == "R1" else 0.5), 0.01 * magnitude
+            rows.append({"trial": f"p{magnitude:g}", "condition": "pull", "magnitude_mm": magnitude,
+                         "source": "oracle", "roi": roi, "gt_displacement_mm": gt_d,
+                         "scf_displacement_mm": gt_d + rng.normal(0, 0.01),
+                         "raw_displacement_mm": gt_d + rng.normal(0, 0.02),
+                         "gt_stress_mpa": gt_s, "scf_stress_mpa": gt_s * 1.1,
+                         "raw_stress_mpa": gt_s * 1.2 + 0.001})
+    return pd.DataFrame(rows)
+
+
+def test_table1_orders_bulk_first_then_pulls():
+    t1 = tables.synthetic_validation(_trial_rows())
+    assert list(t1["condition"]) == ["Bulk", "1 mm", "2 mm"]
+    assert t1["precision"].tolist() == pytest.approx([0.91] * 3)
+
+
+def test_table_s1_has_three_taus_per_trial():
+    s1 = tables.synthetic_validation_supp(_trial_rows())
+    assert len(s1) == 9 and s1["tau_mm"].tolist()[:3] == [1.0, 2.0, 3.0]
+    assert s1["recall"].tolist()[:3] == pytest.approx([0.6, 0.7, 0.8])
+
+
+def test_regional_summary_pivots_gt_and_ours():
+    s2 = tables.regional_summary(_roi_rows())
+    assert list(s2["method"]) == ["GT", "Ours", "GT", "Ours"]
+    assert s2.loc[0, "displacement_mm_3mm"] == pytest.approx(3.0)
+    assert s2.loc[2, "stress_mpa_2mm"] == pytest.approx(0.02)
+
+
+def test_scf_ablation_matches_scipy_and_hand_bland_altman():
+    rows = _roi_rows()
+    s3 = tables.scf_ablation(rows, ddof=0)
+    assert list(s3["condition"]) == ["w/ SCF", "w/o SCF"] * 2
+    raw_stress = s3[(s3.metric == "Stress (MPa)") & (s3.condition == "w/o SCF")].iloc[0]
+    ref, meas = rows["gt_stress_mpa"].to_numpy(), rows["raw_stress_mpa"].to_numpy()
+    fit = stats.linregress(ref, meas)
+    assert raw_stress["slope"] == pytest.approx(fit.slope) and raw_stress["r2"] == pytest.approx(fit.rvalue**2)
+    d = meas - ref
+    assert raw_stress["ba_bias"] == pytest.approx(d.mean())
+    assert raw_stress["upper_loa"] == pytest.approx(d.mean() + 1.96 * d.std(ddof=0))
+    assert raw_stress["n_pairs"] == 6
+
+
+def test_booktabs_latex():
+    tex = tables.to_booktabs(tables.synthetic_validation(_trial_rows()), caption="Table 1 & more",
+                             label="tab:x")
+    assert r"\toprule" in tex and r"\midrule" in tex and r"\bottomrule" in tex
+    assert r"Table 1 \& more" in tex and r"\label{tab:x}" in tex
+    assert "0.700" in tex and r"cd\_mm" in tex
