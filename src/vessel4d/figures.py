@@ -14,7 +14,7 @@ result on the physical phantom.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -40,7 +40,6 @@ _RC = {
     "ytick.labelsize": 8,
     "legend.fontsize": 8,
     "figure.titlesize": 10,
-    # Text as paths is not needed for PNG; keep the default hinting deterministic.
     "axes.unicode_minus": True,
 }
 
@@ -110,6 +109,21 @@ def _projection_axes(axes) -> tuple[int, int]:
     if a == b or not {a, b} <= {0, 1, 2}:
         raise InputError(f"axes must be two distinct world axes out of 0, 1, 2, got {axes!r}")
     return a, b
+
+
+def _text_width_in(texts, fontsize: float) -> float:
+    """Width in inches of the widest of ``texts`` as rendered at ``fontsize`` pt."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(dpi=100)
+    renderer = FigureCanvasAgg(fig).get_renderer()
+    widest = 0.0
+    for text in texts:
+        artist = fig.text(0, 0, text, fontsize=fontsize)
+        widest = max(widest, artist.get_window_extent(renderer).width / fig.dpi)
+        artist.remove()
+    return widest
 
 
 def _text_color(rgba) -> str:
@@ -387,16 +401,20 @@ def plot_heatmaps(conditions, matrices, path, *, title: str, synthetic: bool = T
         mats[str(name)] = arr
     texts = {name: [[_num(v, trailing_zeros=False) for v in row] for row in arr]
              for name, arr in mats.items()}
-    longest = max(len(t) for rows_ in texts.values() for row in rows_ for t in row)
-    # A cell must hold its number at 8 pt (a digit is ~0.052 in wide) with a margin.
-    cell = max(0.3, 0.052 * longest + 0.12)
-    panel_w = max(n * cell, 1.3) + 0.3
-    ylab_w = 0.052 * max(len(c) for c in conditions) + 0.45
+    # A cell must hold its widest number at 8 pt, with a margin.
+    widest = _text_width_in([t for rows_ in texts.values() for row in rows_ for t in row], 8)
+    cell = max(0.3, widest + 0.07)
+    panel_w = max(n * cell, 1.3)
+    gap = 0.15  # between panels; only the first column carries row labels
+    ylab_w = _text_width_in(conditions, 8) + 0.45
     npanel = len(mats)
-    # Side by side while they fit on the page width, else wrapped into rows.
-    ncols = max(1, min(npanel, int((_PAGE_WIDTH_IN + 0.3 - ylab_w) // panel_w)))
+    # Side by side while they fit on the page width (7.5 in), else wrapped into rows.
+    ncols = npanel
+    while ncols > 1 and ylab_w + ncols * panel_w + (ncols - 1) * gap + 0.1 > 7.5:
+        ncols -= 1
     nrows = math.ceil(npanel / ncols)
-    figsize = (ylab_w + ncols * panel_w, nrows * (n * cell + 1.55) + 0.35)
+    figsize = (ylab_w + ncols * panel_w + (ncols - 1) * gap + 0.1,
+               nrows * (n * cell + 1.4) + 0.3)
     plt = _pyplot()
     import matplotlib.colors as mcolors
 

@@ -526,3 +526,29 @@ def validation_tables(rows: Sequence[PathLike], roi_rows: Sequence[PathLike], ou
         with atomic_path(out / f"{stem}.tex") as tmp:
             Path(tmp).write_text(tables.to_booktabs(table, caption=caption, label=label),
                                  encoding="utf-8")
+
+
+def cross_condition_metrics(tracks: Sequence[PathLike], gts: Sequence[PathLike],
+                            labels: Sequence[str], out_csv: PathLike) -> None:
+    """Reconstruction of condition i against the ground truth of condition j.
+
+    For every pair (i, j): symmetric CD and F-score at 1 mm at the last frame and
+    the temporal Chamfer disagreement over all frames (the paper's Fig. 7 heatmaps;
+    the diagonal is the matched comparison).
+    """
+    from vessel4d.validation import (chamfer, precision_recall_fscore,
+                                     temporal_cd_disagreement)
+
+    preds = [read_artifact(path, "tracks")["scf/vertices"] for path in tracks]
+    truths = [read_artifact(path, "synthetic-gt")["surface/points"] for path in gts]
+    rows = []
+    for i, pred in enumerate(preds):
+        for j, truth in enumerate(truths):
+            if len(pred) != len(truth):
+                raise InputError(f"{tracks[i]} and {gts[j]} have different frame counts "
+                                 f"({len(pred)} vs {len(truth)})")
+            rows.append({"reconstruction": labels[i], "ground_truth": labels[j],
+                         "cd_mm": chamfer(pred[-1], truth[-1])["symmetric"],
+                         "delta_cd_mm": temporal_cd_disagreement(pred, truth)[0],
+                         "fscore_1mm": precision_recall_fscore(pred[-1], truth[-1])[2]})
+    write_csv(pd.DataFrame(rows), out_csv)

@@ -1,0 +1,316 @@
+"""Tests of vessel4d.figures: PNGs decode, are deterministic, and report the right numbers.
+
+Statistics are checked against independent computations (scipy.stats.linregress,
+hand-written Bland-Altman formulas, numpy percentiles); the shared colour scale of
+the graph maps is checked by sampling pixel colours of the rendered image.
+"""
+
+from __future__ import annotations
+
+import imageio.v3 as iio
+import matplotlib
+import numpy as np
+import pytest
+from scipy import stats as sps
+
+from graphs import ring_grid_edges
+from vessel4d.figures import (
+    fmt3,
+    plot_agreement,
+    plot_graph_maps,
+    plot_heatmaps,
+    plot_regional_bars,
+    plot_stress_histogram,
+)
+
+DPI = 80  # small PNGs keep the tests fast; layout does not depend on dpi
+
+
+# ----------------------------------------------------------------------- helpers
+
+
+def decode(path):
+    image = iio.imread(path)
+    assert image.ndim == 3 and image.shape[2] in (3, 4)
+    assert image.dtype == np.uint8
+    return image[:, :, :3]
+
+
+def tube(n_rings=8, per_ring=8, length=40.0, radius=4.0):
+    """A straight tube along x with a ring-grid edge set."""
+    theta = 2 * np.pi * np.arange(per_ring) / per_ring
+    pts = np.array([(length * r / (n_rings - 1), radius * np.cos(t), radius * np.sin(t))
+                    for r in range(n_rings) for t in theta])
+    return pts, ring_grid_edges(n_rings, per_ring)
+
+
+def square_graph(n=8, size=30.0):
+    """A planar n x n grid in x-y (square projection) with its grid edges."""
+    g = np.linspace(0.0, size, n)
+    xx, yy = np.meshgrid(g, g, indexing="ij")
+    pts = np.column_stack([xx.ravel(), yy.ravel(), np.zeros(n * n)])
+    edges = [(i * n + j, i * n + j + 1) for i in range(n) for j in range(n - 1)]
+    edges += [(i * n + j, (i + 1) * n + j) for i in range(n - 1) for j in range(n)]
+    return pts, np.array(edges, dtype=np.int64)
+
+
+def high_colour_mask(image, cmap="viridis", tol=40):
+    """Pixels within ``tol`` (per channel) of the colormap's top colour."""
+    top = np.array(matplotlib.colormaps[cmap](1.0)[:3]) * 255
+    return np.all(np.abs(image.astype(float) - top) <= tol, axis=2)
+
+
+def pairs(seed=0, n=12):
+    rng = np.random.default_rng(seed)
+    ref = rng.uniform(0.2, 5.0, n)
+    meas = 0.95 * ref + 0.05 + rng.normal(0.0, 0.1, n)
+    labels = [f"R{1 + k % 5} {1 + k // 5}mm" for k in range(n)]
+    return ref, meas, labels
+
+
+# --------------------------------------------------------------------- fmt3
+
+
+@pytest.mark.parametrize("value, text", [(1.9, "1.90"), (0.028, "0.0280"), (123.0, "123"),
+                                         (0.0, "0.00"), (-0.0421, "-0.0421"),
+                                         (float("nan"), "n/a")])
+def test_fmt3_three_significant_digits(value, text):
+    assert fmt3(value) == text
+
+
+# ---------------------------------------------------------------- agreement
+
+
+@pytest.mark.parametrize("ddof", [0, 1])
+def test_agreement_statistics_match_independent_computations(tmp_path, ddof):
+    ref, meas, labels = pairs()
+    out = plot_agreement(ref, meas, labels, tmp_path / "a.png", quantity="Displacement",
+                         unit="mm", ddof=ddof, title="agreement", dpi=DPI)
+    fit = sps.linregress(ref, meas)
+    assert out["slope"] == pytest.approx(fit.slope, rel=1e-10)
+    assert out["intercept"] == pytest.approx(fit.intercept, rel=1e-9, abs=1e-12)
+    assert out["r2"] == pytest.approx(fit.rvalue ** 2, rel=1e-10)
+    d = [m - r for r, m in zip(ref, meas)]
+    n = len(d)
+    bias = sum(d) / n
+    sd = (sum((x - bias) ** 2 for x in d) / (n - ddof)) ** 0.5
+    assert out["bias"] == pytest.approx(bias, rel=1e-12)
+    assert out["sd"] == pytest.approx(sd, rel=1e-12)
+    assert out["lower"] == pytest.approx(bias - 1.96 * sd, rel=1e-12)
+    assert out["upper"] == pytest.approx(bias + 1.96 * sd, rel=1e-12)
+    assert out["n"] == n
+
+
+def test_agreement_png_decodes_and_is_deterministic(tmp_path):
+    ref, meas, labels = pairs()
+    a, b = tmp_path / "a.png", tmp_path / "b.png"
+    for p in (a, b):
+        plot_agreement(ref, meas, labels, p, quantity="Displacement", unit="mm",
+                       title="agreement", dpi=DPI)
+    assert a.read_bytes() == b.read_bytes()
+    image = decode(a)
+    # 7.2 x 3.5 in at 80 dpi (constrained layout keeps the canvas size).
+    assert image.shape[:2] == (280, 576)
+
+
+def test_agreement_without_labels(tmp_path):
+    ref, meas, _ = pairs()
+    plot_agreement(ref, meas, None, tmp_path / "a.png", quantity="CD", unit="mm",
+                   title="t", synthetic=False, dpi=DPI)
+    decode(tmp_path / "a.png")
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"measured": np.ones(4)}, "same length"),
+    ({"labels": ["a", "b"]}, "one entry per pair"),
+    ({"reference": np.ones(12)}, "all equal"),
+    ({"ddof": 12}, "ddof"),
+    ({"reference": np.full(12, np.nan)}, "finite"),
+])
+def test_agreement_rejects_bad_input(tmp_path, kwargs, match):
+    ref, meas, labels = pairs()
+    args = {"reference": ref, "measured": meas, "labels": labels, "ddof": 0}
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=match):
+        plot_agreement(args["reference"], args["measured"], args["labels"],
+                       tmp_path / "a.png", quantity="q", unit="mm", ddof=args["ddof"],
+                       title="t", dpi=DPI)
+    assert not (tmp_path / "a.png").exists()
+
+
+# ----------------------------------------------------------------- heatmaps
+
+
+def test_heatmaps_png_and_determinism(tmp_path):
+    rng = np.random.default_rng(1)
+    cond = [f"{k} mm" for k in range(1, 6)]
+    mats = {"CD (mm)": rng.uniform(0, 1, (5, 5)), "ΔCD (mm)": rng.uniform(0, 3, (5, 5)),
+            "F-score": rng.uniform(0.5, 1, (5, 5))}
+    mats["F-score"][0, 1] = np.nan
+    a, b = tmp_path / "a.png", tmp_path / "b.png"
+    for p in (a, b):
+        plot_heatmaps(cond, mats, p, title="cross-condition", dpi=DPI)
+    assert a.read_bytes() == b.read_bytes()
+    h, w = decode(a).shape[:2]
+    # At most the page width (7.5 in); wrapped into rows when the panels do not fit.
+    assert 300 < w <= 600 and 150 < h < 800
+
+
+def test_heatmaps_reject_non_square(tmp_path):
+    with pytest.raises(ValueError, match=r"must be \(3, 3\)"):
+        plot_heatmaps(["a", "b", "c"], {"CD (mm)": np.ones((3, 2))}, tmp_path / "h.png",
+                      title="t", dpi=DPI)
+    with pytest.raises(ValueError, match="non-empty"):
+        plot_heatmaps(["a"], {}, tmp_path / "h.png", title="t", dpi=DPI)
+
+
+# --------------------------------------------------------------- graph maps
+
+
+def test_graph_maps_png_and_determinism(tmp_path):
+    pts, edges = tube()
+    u = pts[:, 0] / pts[:, 0].max()
+    panels = [{"title": "vertex", "points": pts, "edges": edges, "vertex_values": u},
+              {"title": "edge", "points": pts + 1.0, "edges": edges,
+               "edge_values": np.linspace(0, 2, len(edges))}]
+    a, b = tmp_path / "a.png", tmp_path / "b.png"
+    for p in (a, b):
+        plot_graph_maps(panels, p, quantity="|u|", unit="mm", title="maps", dpi=DPI)
+    assert a.read_bytes() == b.read_bytes()
+    h, w = decode(a).shape[:2]
+    assert 300 < w < 700 and 100 < h < 800
+
+
+def test_graph_maps_shared_scale_shows_hot_colour_only_where_hot(tmp_path):
+    pts, edges = square_graph()
+    cold = np.zeros(len(edges))
+    # Hot edges in the left part of the graph, so in the middle of the image.
+    hot = np.where(pts[edges].mean(axis=1)[:, 0] < 10.0, 5.0, 0.0)
+    # Colour bar on the right: the left third of the image is the first panel only.
+    two = [{"title": "cold", "points": pts, "edges": edges, "edge_values": cold},
+           {"title": "hot", "points": pts, "edges": edges, "edge_values": hot}]
+    plot_graph_maps(two, tmp_path / "two.png", quantity="|s|", unit="MPa", ncols=2,
+                    title="t", dpi=150)
+    image = decode(tmp_path / "two.png")
+    w = image.shape[1]
+    mask = high_colour_mask(image)
+    assert not mask[:, : w // 3].any(), "the all-zero panel shows the high colour"
+    assert mask[:, w // 3: int(0.75 * w)].sum() > 20, "the hot edge is not drawn hot"
+
+    # Without a hot edge anywhere, no high colour outside the colour bar.
+    both_cold = [dict(p, edge_values=cold) for p in two]
+    plot_graph_maps(both_cold, tmp_path / "cold.png", quantity="|s|", unit="MPa",
+                    vmax=5.0, ncols=2, title="t", dpi=150)
+    cold_mask = high_colour_mask(decode(tmp_path / "cold.png"))
+    assert not cold_mask[:, : int(0.75 * w)].any()
+
+    # The scale is shared: a constant 0.5 panel beside a 5.0 edge is dark, while
+    # the same panel alone (its own maximum) is drawn in the high colour.
+    half = np.full(len(edges), 0.5)
+    shared = [{"title": "half", "points": pts, "edges": edges, "edge_values": half},
+              {"title": "hot", "points": pts, "edges": edges, "edge_values": hot + half}]
+    plot_graph_maps(shared, tmp_path / "shared.png", quantity="|s|", unit="MPa", ncols=2,
+                    title="t", dpi=150)
+    assert not high_colour_mask(decode(tmp_path / "shared.png"))[:, : w // 3].any()
+    plot_graph_maps(shared[:1], tmp_path / "alone.png", quantity="|s|", unit="MPa",
+                    title="t", dpi=150)
+    alone = decode(tmp_path / "alone.png")
+    assert high_colour_mask(alone)[:, : alone.shape[1] // 2].sum() > 20
+
+
+@pytest.mark.parametrize("change, match", [
+    ({"edge_values": np.zeros(3)}, r"edge_values must have shape \(E,\)"),
+    ({"vertex_values": np.zeros(5), "edge_values": None}, r"vertex_values must have shape \(K,\)"),
+    ({"vertex_values": np.zeros(64)}, "exactly one"),
+    ({"points": np.zeros((64, 2))}, r"\(K, 3\)"),
+    ({"edges": np.array([[0, 64]])}, r"\[0, K\)"),
+    ({"edge_values": None}, "exactly one"),
+])
+def test_graph_maps_reject_bad_panels(tmp_path, change, match):
+    pts, edges = square_graph()
+    panel = {"title": "p", "points": pts, "edges": edges, "edge_values": np.ones(len(edges))}
+    panel.update(change)
+    with pytest.raises(ValueError, match=match):
+        plot_graph_maps([panel], tmp_path / "g.png", quantity="q", unit="mm", title="t",
+                        dpi=DPI)
+    assert not (tmp_path / "g.png").exists()
+
+
+def test_graph_maps_reject_bad_axes_and_vmax(tmp_path):
+    pts, edges = square_graph()
+    panel = {"title": "p", "points": pts, "edges": edges, "edge_values": np.ones(len(edges))}
+    with pytest.raises(ValueError, match="axes"):
+        plot_graph_maps([panel], tmp_path / "g.png", quantity="q", unit="mm", axes=(0, 0),
+                        title="t")
+    with pytest.raises(ValueError, match="vmax"):
+        plot_graph_maps([panel], tmp_path / "g.png", quantity="q", unit="mm", vmax=0.0,
+                        title="t")
+
+
+# --------------------------------------------------------- stress histogram
+
+
+def test_stress_histogram_statistics_and_png(tmp_path):
+    rng = np.random.default_rng(2)
+    values = rng.lognormal(-5, 1.5, 2000)
+    a, b = tmp_path / "a.png", tmp_path / "b.png"
+    for p in (a, b):
+        out = plot_stress_histogram(values, p, title="stress", dpi=DPI)
+    assert a.read_bytes() == b.read_bytes()
+    assert out["median"] == pytest.approx(np.median(values), rel=1e-12)
+    assert out["p90"] == pytest.approx(np.percentile(values, 90), rel=1e-12)
+    assert out["max"] == values.max()
+    h, w = decode(a).shape[:2]
+    assert (h, w) == (224, 280)  # 3.5 x 2.8 in
+
+
+def test_stress_histogram_rejects_bad_values(tmp_path):
+    with pytest.raises(ValueError, match=">= 0"):
+        plot_stress_histogram([0.1, -0.2], tmp_path / "s.png", title="t")
+    with pytest.raises(ValueError, match="empty"):
+        plot_stress_histogram([], tmp_path / "s.png", title="t")
+    with pytest.raises(ValueError, match="finite"):
+        plot_stress_histogram([0.1, np.inf], tmp_path / "s.png", title="t")
+
+
+# ------------------------------------------------------------ regional bars
+
+
+def test_regional_bars_png_and_determinism(tmp_path):
+    rois = ["R1", "R2", "R3", "R4", "R5"]
+    groups = {"GT 3 mm": [0.5, 1.2, 0.8, 0.3, 1.1], "Ours 3 mm": [0.55, 1.1, np.nan, 0.35, 1.0]}
+    a, b = tmp_path / "a.png", tmp_path / "b.png"
+    for p in (a, b):
+        plot_regional_bars(rois, groups, p, quantity="Displacement", unit="mm",
+                           title="regional", dpi=DPI)
+    assert a.read_bytes() == b.read_bytes()
+    h, w = decode(a).shape[:2]
+    assert 250 < w < 700 and 150 < h < 400
+
+
+def test_regional_bars_reject_length_mismatch(tmp_path):
+    with pytest.raises(ValueError, match=r"shape \(3,\)"):
+        plot_regional_bars(["R1", "R2", "R3"], {"cervical": [1.0, 2.0]}, tmp_path / "r.png",
+                           quantity="q", unit="mm", title="t")
+
+
+# ------------------------------------------------------------------ titles
+
+
+def test_synthetic_prefix_in_title(tmp_path, monkeypatch):
+    import matplotlib.figure
+
+    seen = []
+    original = matplotlib.figure.Figure.savefig
+
+    def spy(fig, *args, **kwargs):
+        seen.append(fig._suptitle.get_text() if fig._suptitle else
+                    fig.axes[0].get_title())
+        return original(fig, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", spy)
+    plot_stress_histogram([0.0, 1.0], tmp_path / "s.png", title="stress", dpi=DPI)
+    plot_regional_bars(["R1"], {"g": [1.0]}, tmp_path / "r.png", quantity="q", unit="mm",
+                       title="bars", synthetic=False, dpi=DPI)
+    plot_heatmaps(["a"], {"m": [[1.0]]}, tmp_path / "h.png", title="SYNTHETIC: h", dpi=DPI)
+    assert seen == ["SYNTHETIC: stress", "bars", "SYNTHETIC: h"]
