@@ -16,6 +16,7 @@ include: "rules/reconstruct.smk"
 include: "rules/graph.smk"
 include: "rules/metrics.smk"
 include: "rules/validate.smk"
+include: "rules/figures.smk"
 
 
 rule all:

@@ -121,6 +121,28 @@ HAS_PULL_VALIDATION = any(
     SYNTHETIC.loc[source, "condition"] == "pull" for source in ORACLE["source"]
 )
 
+def synthetic_magnitude(trial):
+    value = SYNTHETIC.loc[trial].get("magnitude_mm")
+    if value is None or pd.isna(value):
+        from vessel4d.synthetic.deform import DEFAULT_MAGNITUDE_MM
+
+        return DEFAULT_MAGNITUDE_MM[SYNTHETIC.loc[trial, "condition"]]
+    return float(value)
+
+
+# Oracle trials of pull conditions, by magnitude; and of the bulk control.
+ORACLE_PULLS = sorted(
+    (t for t in ORACLE.index if SYNTHETIC.loc[ORACLE.loc[t, "source"], "condition"] == "pull"),
+    key=lambda t: synthetic_magnitude(ORACLE.loc[t, "source"]),
+)
+ORACLE_BULK = [t for t in ORACLE.index if SYNTHETIC.loc[ORACLE.loc[t, "source"], "condition"] == "bulk"]
+HAS_VALIDATION_FIGURES = bool(ORACLE_PULLS) and bool(ORACLE_BULK)
+FIGURES = ["agreement_displacement_scf", "agreement_stress_scf", "agreement_displacement_no_scf",
+           "agreement_stress_no_scf", "heatmaps", "bulk_control_displacement",
+           "bulk_control_stress", "bulk_stress_histogram", "pulling_maps_displacement",
+           "pulling_maps_stress", "regional_bars_displacement", "regional_bars_stress",
+           "scf_stress_maps"]
+
 ALL_OUTPUTS = [
     *expand("results/trials/{trial}/summary.csv", trial=ANALYSED.index),
     *expand("results/trials/{trial}/metrics.csv", trial=ANALYSED.index),
@@ -130,4 +152,7 @@ ALL_OUTPUTS = [
     *expand("results/synthetic/{trial}/preview_deformation.png", trial=SYNTHETIC.index),
     *expand("results/validation/{trial}.csv", trial=ORACLE.index),
     *(expand("results/tables/{stem}.csv", stem=VALIDATION_TABLES) if HAS_PULL_VALIDATION else []),
+    *(expand("results/figures/{name}.png", name=FIGURES) if HAS_VALIDATION_FIGURES else []),
+    *expand("results/videos/{trial}_{kind}.mp4", trial=ANALYSED.index,
+            kind=["displacement", "stress"]),
 ]

@@ -160,3 +160,32 @@ def test_ply_folder_and_trajectories_sources_agree_with_npy(workflow_dir, tube_n
                                        rtol=1e-4, atol=1e-6, err_msg=f"{name} {column}")
     cluster_log = (workflow_dir / "results" / "logs" / "ply" / "cluster.log").read_text()
     assert "skipped" not in cluster_log  # PLY carries opacity and scales
+
+
+def test_oracle_sweep_builds_every_table_and_figure(tmp_path):
+    """The paper's sweep with the oracle source: the analysis itself adds almost no error."""
+    import imageio.v3 as iio
+
+    from vessel4d.io import read_artifact
+
+    wd = copy_workflow(tmp_path / "sweep")
+    result = run_snakemake(wd, "--configfile", "config/oracle.yaml", timeout=900)
+    assert result.returncode == 0, result.stderr[-3000:]
+    results = wd / "results"
+    for stem in ("synthetic_validation", "synthetic_validation_supp", "regional_summary",
+                 "scf_ablation"):
+        assert (results / "tables" / f"{stem}.csv").is_file()
+        assert r"\toprule" in (results / "tables" / f"{stem}.tex").read_text()
+    for png in sorted((results / "figures").glob("*.png")):
+        assert iio.imread(png).ndim == 3
+    assert len(list((results / "figures").glob("*.png"))) == 13
+    assert len(list((results / "videos").glob("oracle_*.mp4"))) == 12
+    table1 = pd.read_csv(results / "tables" / "synthetic_validation.csv")
+    assert list(table1["condition"]) == ["Bulk", "1 mm", "2 mm", "3 mm", "4 mm", "5 mm"]
+    assert (table1["source"] == "oracle").all()
+    assert (table1["precision"] >= 0.99).all()
+    ablation = pd.read_csv(results / "tables" / "scf_ablation.csv").set_index(["metric", "condition"])
+    assert abs(ablation.loc[("Displacement (mm)", "w/ SCF"), "slope"] - 1.0) <= 0.02
+    assert ablation.loc[("Displacement (mm)", "w/ SCF"), "n_pairs"] == 25
+    bulk = read_artifact(results / "trials" / "oracle_bulk" / "metrics.h5", "metrics")
+    assert np.median(np.abs(bulk["scf/edge_stress_mpa"][-1])) < 0.002

@@ -66,11 +66,14 @@ def _save(fig, path, dpi: int) -> None:
         fig.savefig(tmp, format="png", dpi=dpi, metadata={"Software": None})
 
 
-def _title(title: str, synthetic: bool) -> str:
-    # A title that already says so is not prefixed twice.
+def _title(title: str, synthetic: bool, *, width: int = 70) -> str:
+    # A title that already says so is not prefixed twice; long titles wrap rather
+    # than run off the figure.
+    import textwrap
+
     if synthetic and not str(title).upper().startswith("SYNTHETIC"):
-        return f"SYNTHETIC: {title}"
-    return str(title)
+        title = f"SYNTHETIC: {title}"
+    return "\n".join(textwrap.wrap(str(title), width))
 
 
 def fmt3(value: float, *, trailing_zeros: bool = True) -> str:
@@ -700,7 +703,7 @@ def plot_stress_histogram(values_mpa, path, *, title: str, synthetic: bool = Tru
             ax.set_xlabel(r"stress proxy $|\sigma_e|$ (MPa)")
             ax.set_ylabel("count (log scale)")
             ax.legend(loc="upper right", title=f"n = {v.size}", title_fontsize=8)
-            ax.set_title(_title(title, synthetic), fontsize=9)
+            ax.set_title(_title(title, synthetic, width=55), fontsize=9)
             _save(fig, path, dpi)
         finally:
             plt.close(fig)

@@ -32,6 +32,9 @@ STAGE_MODULES: dict[str, tuple[str, ...]] = {
     "validate": ("vessel4d.validation.trial", "vessel4d.validation.geometry",
                  "vessel4d.metrics", "vessel4d.geometry", "vessel4d.io.regions"),
     "tables": ("vessel4d.tables", "vessel4d.validation.agreement"),
+    "figures": ("vessel4d.figures", "vessel4d.tables", "vessel4d.metrics",
+                "vessel4d.validation.agreement"),
+    "videos": ("vessel4d.videos",),
     "study": (),
 }
 

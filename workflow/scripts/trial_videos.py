@@ -1,0 +1,13 @@
+"""Snakemake adapter: displacement and stress videos (vessel4d.stages.trial_videos)."""
+from vessel4d import stages
+from vessel4d.runner import run_snakemake_stage
+
+run_snakemake_stage(
+    snakemake,
+    stages.trial_videos,
+    snakemake.input.tracks,
+    snakemake.input.metrics,
+    snakemake.output.displacement,
+    snakemake.output.stress,
+    synthetic=snakemake.params.synthetic,
+)
