@@ -189,3 +189,7 @@ def test_oracle_sweep_builds_every_table_and_figure(tmp_path):
     assert ablation.loc[("Displacement (mm)", "w/ SCF"), "n_pairs"] == 25
     bulk = read_artifact(results / "trials" / "oracle_bulk" / "metrics.h5", "metrics")
     assert np.median(np.abs(bulk["scf/edge_stress_mpa"][-1])) < 0.002
+    report = run_snakemake(wd, "--configfile", "config/oracle.yaml", "--report", "report.html")
+    assert report.returncode == 0, report.stderr[-2000:]
+    html = (wd / "report.html").read_text(errors="replace")
+    assert "heatmaps.png" in html and "synthetic_validation.csv" in html

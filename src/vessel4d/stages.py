@@ -618,12 +618,16 @@ def validation_figures(metrics_paths: Sequence[PathLike], gt_paths: Sequence[Pat
     if not bulk or not pulls:
         raise InputError("validation figures need one bulk and at least one pull trial")
     ours, truth, attrs, *_ = bulk[0]
+    # The bulk stress map shares the pulling maps' scale: its noise floor then looks
+    # as small as it is next to real deformation.
+    pull_stress_vmax = _robust_vmax([{"edge_values": d["stress"]} for x in pulls for d in x[:2]])
     for quantity, unit, key in (("displacement", "mm", "vertex"), ("stress proxy |σ|", "MPa", "edge")):
         field = "displacement" if key == "vertex" else "stress"
         panels = [{"title": f"{who}", "points": d["points"], "edges": d["edges"],
                    f"{key}_values": d[field]} for who, d in (("GT", truth), ("Ours", ours))]
+        vmax = _robust_vmax(panels) if field == "displacement" else pull_stress_vmax
         figures.plot_graph_maps(panels, out / f"bulk_control_{field}.png", quantity=quantity,
-                                unit=unit, vmax=_robust_vmax(panels), title=f"bulk translation {attrs['magnitude_mm']:g} mm, "
+                                unit=unit, vmax=vmax, title=f"bulk translation {attrs['magnitude_mm']:g} mm, "
                                                  f"last frame ({source})")
     figures.plot_stress_histogram(ours["stress"], out / "bulk_stress_histogram.png",
                                   title=f"bulk control: |σ_e| at the last frame ({source})")
