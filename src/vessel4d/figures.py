@@ -104,7 +104,8 @@ def _vector(values, name: str) -> np.ndarray:
     return arr
 
 
-def _projection_axes(axes) -> tuple[int, int]:
+def projection_axes(axes) -> tuple[int, int]:
+    """Validate a pair of distinct world axes (0, 1, 2) for a 2-D projection."""
     try:
         a, b = (int(k) for k in axes)
     except (TypeError, ValueError):
@@ -548,7 +549,7 @@ def plot_graph_maps(panels, path, *, quantity: str, unit: str, vmax: float | Non
     if len(panels) == 0:
         raise InputError("panels must not be empty")
     checked = [_check_panel(k, p) for k, p in enumerate(panels)]
-    a, b = _projection_axes(axes)
+    a, b = projection_axes(axes)
     n = len(checked)
     # One mm scale for every panel: the union box of all graphs.
     allpts = np.concatenate([p[:, [a, b]] for _, p, _, _, _ in checked])

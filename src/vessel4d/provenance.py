@@ -34,7 +34,7 @@ STAGE_MODULES: dict[str, tuple[str, ...]] = {
     "tables": ("vessel4d.tables", "vessel4d.validation.agreement"),
     "figures": ("vessel4d.figures", "vessel4d.tables", "vessel4d.metrics",
                 "vessel4d.validation.agreement"),
-    "videos": ("vessel4d.videos",),
+    "videos": ("vessel4d.videos", "vessel4d.figures"),
     "study": (),
 }
 

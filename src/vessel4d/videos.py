@@ -15,6 +15,7 @@ import math
 import numpy as np
 
 from vessel4d.errors import InputError
+from vessel4d.figures import projection_axes
 
 __all__ = ["write_graph_video"]
 
@@ -86,13 +87,7 @@ def _check_inputs(points, edges, values, time_s, kind, axes):
             raise InputError(f"time_s must be ({T},) seconds, got {time_s.shape}")
         if not np.all(np.isfinite(time_s)):
             raise InputError("time_s must be finite")
-    try:
-        a, b = (int(k) for k in axes)
-    except (TypeError, ValueError):
-        raise InputError(f"axes must be two world axes out of 0, 1, 2, got {axes!r}") from None
-    if a == b or not {a, b} <= {0, 1, 2}:
-        raise InputError(f"axes must be two distinct world axes out of 0, 1, 2, got {axes!r}")
-    return x, e.astype(np.int64), v, time_s, kind, (a, b)
+    return x, e.astype(np.int64), v, time_s, kind, projection_axes(axes)
 
 
 def _fit(frame: np.ndarray, h: int, w: int) -> np.ndarray:
