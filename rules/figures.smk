@@ -28,7 +28,7 @@ rule validation_figures:
         figures=[
             report(
                 f"results/figures/{name}.png",
-                caption="../workflow/report/validation_figure.rst",
+                caption=f"../workflow/report/figures/{name}.rst",
                 category="Synthetic validation figures",
             )
             for name in FIGURES
