@@ -116,11 +116,6 @@ def curation_input(wildcards):
 
 VALIDATION_TABLES = ["synthetic_validation", "synthetic_validation_supp", "regional_summary",
                      "scf_ablation"]
-# The tables need pull trials with an oracle (or, later, reconstructed) source.
-HAS_PULL_VALIDATION = any(
-    SYNTHETIC.loc[source, "condition"] == "pull" for source in ORACLE["source"]
-)
-
 def synthetic_magnitude(trial):
     value = SYNTHETIC.loc[trial].get("magnitude_mm")
     if value is None or pd.isna(value):
@@ -137,6 +132,8 @@ ORACLE_PULLS = sorted(
 )
 ORACLE_BULK = [t for t in ORACLE.index if SYNTHETIC.loc[ORACLE.loc[t, "source"], "condition"] == "bulk"]
 HAS_VALIDATION_FIGURES = bool(ORACLE_PULLS) and bool(ORACLE_BULK)
+# The tables need pull trials with an oracle (or, later, reconstructed) source.
+HAS_PULL_VALIDATION = bool(ORACLE_PULLS)
 FIGURES = ["agreement_displacement_scf", "agreement_stress_scf", "agreement_displacement_no_scf",
            "agreement_stress_no_scf", "heatmaps", "bulk_control_displacement",
            "bulk_control_stress", "bulk_stress_histogram", "pulling_maps_displacement",

@@ -14,7 +14,6 @@ Examples
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -59,34 +58,9 @@ def _analyze(args) -> None:
 
 
 def _inspect(args) -> None:
-    import h5py
+    from vessel4d.io.artifact import describe_artifact
 
-    from vessel4d.io.formats import FORMATS
-
-    def show(path):
-        with h5py.File(path, "r") as fh:
-            fmt = fh.attrs.get("vessel4d-format", "?")
-            print(f"{path}: {fmt} {fh.attrs.get('format-version', '?')} "
-                  f"(vessel4d {fh.attrs.get('vessel4d-version', '?')})")
-            if fmt not in FORMATS:
-                print("  not a vessel4d artifact")
-                return
-            print("  params:", json.dumps(json.loads(fh.attrs.get("params", "{}"))))
-            print("  inputs:", json.dumps(json.loads(fh.attrs.get("inputs", "{}"))))
-
-            def visit(name, obj):
-                if isinstance(obj, h5py.Dataset):
-                    dims = ",".join(str(d) for d in obj.attrs.get("dims", []))
-                    print(f"  {name:40s} {str(obj.shape):18s} {str(obj.dtype):8s} "
-                          f"[{obj.attrs.get('unit', '')}] ({dims}) {obj.attrs.get('doc', '')}")
-
-            fh.visititems(visit)
-
-    try:
-        show(args.artifact)
-    except OSError as exc:
-        print(f"error: {args.artifact}: cannot read HDF5 ({exc})", file=sys.stderr)
-        raise SystemExit(1) from None
+    run_stage(lambda path: print(describe_artifact(path)), args.artifact)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -19,6 +19,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from vessel4d.errors import InputError
+from vessel4d.validation import bland_altman, linear_agreement
 
 __all__ = [
     "plot_agreement",
@@ -50,7 +51,8 @@ _PAGE_WIDTH_IN = 7.2  # a double-column figure
 # ----------------------------------------------------------------------- helpers
 
 
-def _pyplot():
+def pyplot():
+    """matplotlib.pyplot on the non-interactive Agg backend."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -59,7 +61,8 @@ def _pyplot():
     return plt
 
 
-def _save(fig, path, dpi: int) -> None:
+def save_png(fig, path, dpi: int) -> None:
+    """Write ``fig`` as PNG atomically, without the (version-bearing) Software tag."""
     from vessel4d.io import atomic_path
 
     with atomic_path(path) as tmp:
@@ -230,15 +233,14 @@ def agreement_stats(reference, measured, *, ddof: int = 0) -> dict:
         raise InputError(f"ddof must be in [0, n) = [0, {x.size}), got {ddof}")
     if np.ptp(x) == 0:
         raise InputError("reference values are all equal: no regression line")
-    slope, intercept = np.polyfit(x, y, 1)
-    residual = y - (slope * x + intercept)
-    ss_tot = float(np.sum((y - y.mean()) ** 2))
-    r2 = 1.0 - float(np.sum(residual ** 2)) / ss_tot if ss_tot > 0 else float("nan")
-    diff = y - x
-    bias = float(diff.mean())
-    sd = float(diff.std(ddof=int(ddof)))
-    return {"slope": float(slope), "intercept": float(intercept), "r2": r2,
-            "bias": bias, "sd": sd, "lower": bias - 1.96 * sd, "upper": bias + 1.96 * sd,
+    try:
+        slope, intercept, r2 = linear_agreement(x, y)
+    except ValueError:
+        # measured is constant (reference was checked above): a flat line, R^2 undefined
+        slope, intercept, r2 = 0.0, float(y.mean()), float("nan")
+    bias, lower, upper = bland_altman(x, y, ddof=int(ddof))
+    return {"slope": slope, "intercept": intercept, "r2": r2, "bias": bias,
+            "sd": (upper - bias) / 1.96, "lower": lower, "upper": upper,
             "n": int(x.size)}
 
 
@@ -289,7 +291,7 @@ def plot_agreement(reference, measured, labels, path, *, quantity: str, unit: st
         if len(labels) != x.size:
             raise InputError(f"labels must have one entry per pair ({x.size}), "
                              f"got {len(labels)}")
-    plt = _pyplot()
+    plt = pyplot()
     with plt.rc_context(_RC):
         fig, (ax_a, ax_b) = plt.subplots(1, 2, figsize=(_PAGE_WIDTH_IN, 3.5), dpi=dpi,
                                          layout="constrained")
@@ -353,7 +355,7 @@ def plot_agreement(reference, measured, labels, path, *, quantity: str, unit: st
                 obstacles = [box.get_window_extent(renderer).extents,
                              legend.get_window_extent(renderer).extents]
                 _place_point_labels(fig, ax_a, x, y, labels, obstacles=obstacles)
-            _save(fig, path, dpi)
+            save_png(fig, path, dpi)
         finally:
             plt.close(fig)
     return stats
@@ -419,7 +421,7 @@ def plot_heatmaps(conditions, matrices, path, *, title: str, synthetic: bool = T
     nrows = math.ceil(npanel / ncols)
     figsize = (ylab_w + ncols * panel_w + (ncols - 1) * gap + 0.1,
                nrows * (n * cell + 1.4) + 0.3)
-    plt = _pyplot()
+    plt = pyplot()
     import matplotlib.colors as mcolors
 
     with plt.rc_context(_RC):
@@ -460,7 +462,7 @@ def plot_heatmaps(conditions, matrices, path, *, title: str, synthetic: bool = T
                 fig.colorbar(image, ax=ax, location="bottom", label=name, shrink=0.95,
                              aspect=18, pad=0.03)
             fig.suptitle(_title(title, synthetic))
-            _save(fig, path, dpi)
+            save_png(fig, path, dpi)
         finally:
             plt.close(fig)
 
@@ -590,7 +592,7 @@ def plot_graph_maps(panels, path, *, quantity: str, unit: str, vmax: float | Non
     figsize = (panel_w * ncols + (0.7 if below else 1.1),
                rows * (panel_h + 0.55) + 0.6 + (0.75 if below else 0.0))
 
-    plt = _pyplot()
+    plt = pyplot()
     import matplotlib.colors as mcolors
     from matplotlib.collections import LineCollection
     from matplotlib.ticker import MaxNLocator
@@ -638,7 +640,7 @@ def plot_graph_maps(panels, path, *, quantity: str, unit: str, vmax: float | Non
                          location="bottom" if below else "right",
                          shrink=0.6 if below else 0.9, aspect=30 if below else 20)
             fig.suptitle(_title(title, synthetic))
-            _save(fig, path, dpi)
+            save_png(fig, path, dpi)
         finally:
             plt.close(fig)
 
@@ -688,7 +690,7 @@ def plot_stress_histogram(values_mpa, path, *, title: str, synthetic: bool = Tru
         raise InputError(f"bins must be >= 1, got {bins}")
     stats = {"median": float(np.median(v)), "p90": float(np.percentile(v, 90)),
              "max": float(v.max())}
-    plt = _pyplot()
+    plt = pyplot()
     with plt.rc_context(_RC):
         fig, ax = plt.subplots(figsize=(3.5, 2.8), dpi=dpi, layout="constrained")
         try:
@@ -705,7 +707,7 @@ def plot_stress_histogram(values_mpa, path, *, title: str, synthetic: bool = Tru
             ax.set_ylabel("count (log scale)")
             ax.legend(loc="upper right", title=f"n = {v.size}", title_fontsize=8)
             ax.set_title(_title(title, synthetic, width=55), fontsize=9)
-            _save(fig, path, dpi)
+            save_png(fig, path, dpi)
         finally:
             plt.close(fig)
     return stats
@@ -766,7 +768,7 @@ def plot_regional_bars(rois, groups, path, *, quantity: str, unit: str, title: s
     lo = min(float(finite.min()), 0.0) if finite.size else 0.0
     span = (hi - lo) if hi > lo else 1.0
     headroom = 0.28 if vertical else 0.14
-    plt = _pyplot()
+    plt = pyplot()
     with plt.rc_context(_RC):
         fig, ax = plt.subplots(figsize=(figw, 3.0), dpi=dpi, layout="constrained")
         try:
@@ -785,6 +787,6 @@ def plot_regional_bars(rois, groups, path, *, quantity: str, unit: str, title: s
             ax.legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), ncols=min(G, 5),
                       frameon=False, borderaxespad=0.2)
             fig.suptitle(_title(title, synthetic))
-            _save(fig, path, dpi)
+            save_png(fig, path, dpi)
         finally:
             plt.close(fig)

@@ -21,6 +21,7 @@ STAGE_MODULES: dict[str, tuple[str, ...]] = {
     "synthesize": ("vessel4d.synthetic.phantom", "vessel4d.synthetic.deform",
                    "vessel4d.synthetic.cameras", "vessel4d.synthetic.render",
                    "vessel4d.synthetic.generate", "vessel4d.synthetic.figures",
+                   "vessel4d.figures", "vessel4d.validation.agreement",
                    "vessel4d.io.recording"),
     "import": ("vessel4d.io.importers",),
     "cluster": ("vessel4d.graph.filtering", "vessel4d.graph.clustering"),
@@ -34,7 +35,7 @@ STAGE_MODULES: dict[str, tuple[str, ...]] = {
     "tables": ("vessel4d.tables", "vessel4d.validation.agreement"),
     "figures": ("vessel4d.figures", "vessel4d.tables", "vessel4d.metrics",
                 "vessel4d.validation.agreement"),
-    "videos": ("vessel4d.videos", "vessel4d.figures"),
+    "videos": ("vessel4d.videos", "vessel4d.figures", "vessel4d.validation.agreement"),
     "study": (),
 }
 

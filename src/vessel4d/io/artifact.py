@@ -338,3 +338,39 @@ def read_artifact(path: str | os.PathLike, format_name: str) -> Artifact:
     except ValueError as exc:
         raise InputError(f"{path}: {exc}") from None
     return Artifact(path, spec, version, params, inputs, attrs, data)
+
+
+def describe_artifact(path: str | os.PathLike) -> str:
+    """A human-readable listing: format, version, params, inputs and every dataset.
+
+    Raises
+    ------
+    InputError
+        The file is missing or not HDF5.
+    """
+    from vessel4d.io.formats import FORMATS
+
+    path = Path(path)
+    try:
+        fh = h5py.File(path, "r")
+    except (OSError, FileNotFoundError) as exc:
+        raise InputError(f"{path}: cannot read HDF5 ({exc})") from None
+    lines = []
+    with fh:
+        fmt = fh.attrs.get("vessel4d-format", "?")
+        lines.append(f"{path}: {fmt} {fh.attrs.get('format-version', '?')} "
+                     f"(vessel4d {fh.attrs.get('vessel4d-version', '?')})")
+        if fmt not in FORMATS:
+            lines.append("  not a vessel4d artifact")
+            return "\n".join(lines)
+        lines.append("  params: " + json.dumps(json.loads(fh.attrs.get("params", "{}"))))
+        lines.append("  inputs: " + json.dumps(json.loads(fh.attrs.get("inputs", "{}"))))
+
+        def visit(name, obj):
+            if isinstance(obj, h5py.Dataset):
+                dims = ",".join(str(d) for d in obj.attrs.get("dims", []))
+                lines.append(f"  {name:40s} {str(obj.shape):18s} {str(obj.dtype):8s} "
+                             f"[{obj.attrs.get('unit', '')}] ({dims}) {obj.attrs.get('doc', '')}")
+
+        fh.visititems(visit)
+    return "\n".join(lines)

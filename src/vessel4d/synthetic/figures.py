@@ -4,21 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(fig, path):
-    from vessel4d.io import atomic_path
-
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=110, metadata={"Software": None})
+from vessel4d.figures import pyplot, save_png
 
 
 def plot_views(views: np.ndarray, names, path, *, title: str) -> None:
@@ -32,7 +18,7 @@ def plot_views(views: np.ndarray, names, path, *, title: str) -> None:
         PNG to write.
     title : str
     """
-    plt = _pyplot()
+    plt = pyplot()
     n = len(views)
     cols = int(np.ceil(np.sqrt(n)))
     rows = int(np.ceil(n / cols))
@@ -44,7 +30,7 @@ def plot_views(views: np.ndarray, names, path, *, title: str) -> None:
             ax.set_title(names[k], fontsize=9)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    _save(fig, path)
+    save_png(fig, path, 110)
     plt.close(fig)
 
 
@@ -63,7 +49,7 @@ def plot_deformation(rest_mm: np.ndarray, displacement_mm: np.ndarray, rois, pat
     path : path-like
     title : str
     """
-    plt = _pyplot()
+    plt = pyplot()
     magnitude = np.linalg.norm(displacement_mm, axis=1)
     vmax = max(float(magnitude.max()), 1e-6)
     span = np.ptp(rest_mm, axis=0) + 4.0
@@ -95,5 +81,5 @@ def plot_deformation(rest_mm: np.ndarray, displacement_mm: np.ndarray, rois, pat
                  label="displacement |u| (mm)")
     fig.axes[3].set_axis_off()
     fig.suptitle(title, fontsize=10)
-    _save(fig, path)
+    save_png(fig, path, 110)
     plt.close(fig)

@@ -36,7 +36,6 @@ from vessel4d.synthetic import deform, phantom, render
 log = logging.getLogger("vessel4d")
 
 
-SILICONE_RGB = np.array([0.09, 0.07, 0.08])
 BEAD_PALETTE = np.array([[0.95, 0.16, 0.12], [0.88, 0.30, 0.12], [0.92, 0.12, 0.32],
                          [0.75, 0.10, 0.10], [1.00, 0.42, 0.25]])
 
@@ -121,7 +120,7 @@ def _bead_shader(rest_vertices, faces, beads_rest, bead_colors, radius):
     def shade(face_index, barycentric):
         rest_points = np.einsum("mk,mkj->mj", barycentric, rest_vertices[faces[face_index]])
         distance, nearest = tree.query(rest_points, distance_upper_bound=radius)
-        albedo = np.broadcast_to(SILICONE_RGB, rest_points.shape).copy()
+        albedo = np.broadcast_to(phantom.SILICONE_RGB, rest_points.shape).copy()
         on_bead = np.isfinite(distance)
         # Soft bead edge (30 % of the radius) so beads anti-alias like real spheres.
         weight = np.clip((radius - distance[on_bead]) / (0.3 * radius), 0.0, 1.0)[:, None]

@@ -14,9 +14,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from vessel4d.synthetic.phantom import sample_surface, surface_points
-
-SILICONE_RGB = np.array([0.09, 0.07, 0.08])
+from vessel4d.synthetic.phantom import SILICONE_RGB, sample_surface, surface_points
 
 
 def oracle_trajectories(

@@ -41,6 +41,9 @@ from scipy.spatial import cKDTree
 from skimage.measure import marching_cubes
 
 SEGMENT_NAMES = ("ica", "m1", "m2_superior", "m2_inferior", "loop")
+#: Albedo of the dark silicone wall (RGB in [0, 1]); beads are coloured on top of it.
+SILICONE_RGB = np.array([0.09, 0.07, 0.08])
+
 ROI_NAMES = ("R1", "R2", "R3", "R4", "R5")
 ROI_LABELS = {
     "R1": "M1 mid segment",
