@@ -153,3 +153,42 @@ def test_docs_listing_matches_the_spec():
     for spec in FORMATS.values():
         for ds in spec.datasets:
             assert f"`{ds.name}`" in doc
+
+
+def test_streamed_writer_matches_whole_writer_and_is_deterministic(tmp_path):
+    from vessel4d.io import ArtifactWriter, open_artifact
+
+    rng = np.random.default_rng(3)
+    masks = rng.random((2, 5, 40, 30)) > 0.5
+    small = {"coverage": masks.mean(axis=(2, 3)), "flicker": np.zeros((2, 5), bool),
+             "view_names": ["a", "b"], "time_s": np.arange(5) / 10.0}
+    paths = []
+    for k in range(2):
+        path = tmp_path / f"m{k}.h5"
+        with ArtifactWriter(path, "masks", data=small, streamed={"masks": masks.shape},
+                            params={"x": 1}) as w:
+            for t in range(5):
+                w["masks"][:, t] = masks[:, t]
+        paths.append(path)
+    assert paths[0].read_bytes() == paths[1].read_bytes()
+    art = read_artifact(paths[0], "masks")
+    np.testing.assert_array_equal(art["masks"], masks)
+    assert list(art["view_names"]) == ["a", "b"]
+    with open_artifact(paths[0], "masks") as lazy:
+        np.testing.assert_array_equal(lazy["masks"][1, 3], masks[1, 3])
+        assert lazy["masks"].chunks[:2] == (1, 1)
+
+
+def test_streamed_writer_leaves_nothing_on_error(tmp_path):
+    from vessel4d.io import ArtifactWriter
+
+    path = tmp_path / "m.h5"
+    small = {"coverage": np.zeros((1, 2)), "flicker": np.zeros((1, 2), bool),
+             "view_names": ["a"], "time_s": np.arange(2.0)}
+    with pytest.raises(RuntimeError):
+        with ArtifactWriter(path, "masks", data=small, streamed={"masks": (1, 2, 4, 4)}) as w:
+            w["masks"][0, 0] = True
+            raise RuntimeError("stage failed")
+    assert list(tmp_path.iterdir()) == []
+    with pytest.raises(ValueError, match="dimension 'frame'"):
+        ArtifactWriter(path, "masks", data=small, streamed={"masks": (1, 3, 4, 4)})

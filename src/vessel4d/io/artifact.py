@@ -20,6 +20,7 @@ import hashlib
 import json
 import math
 import os
+import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,6 +37,7 @@ _GZIP_LEVEL = 4
 _CHUNK_BYTES = 1 << 20
 _COMPRESS_ABOVE_BYTES = 1 << 14
 _STR = h5py.string_dtype("utf-8")
+_PER_ITEM_DIMS = {"view", "camera", "frame"}
 
 
 def sha256_path(path: str | os.PathLike) -> str:
@@ -176,6 +178,18 @@ def write_artifact(
     spec = get_format(format_name)
     data = {name: _as_stored(value, spec.dataset(name).dtype) for name, value in data.items()}
     _check_against_spec(spec, data)
+    root_attrs = _root_attrs(spec, params, inputs, attrs)
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        with h5py.File(tmp, "w") as fh:
+            for key in sorted(root_attrs):
+                fh.attrs[key] = root_attrs[key]
+            for name in sorted(data):
+                _write_dataset(fh, spec.dataset(name), data[name])
+    return path
+
+
+def _root_attrs(spec: FormatSpec, params, inputs, attrs) -> dict[str, Any]:
     attrs = dict(attrs or {})
     unknown = sorted(set(attrs) - set(spec.attrs))
     if unknown:
@@ -190,15 +204,105 @@ def write_artifact(
     for key, value in attrs.items():
         root_attrs[key] = value if isinstance(value, (str, int, float, bool, np.generic)) \
             else _canonical_json(value)
+    return root_attrs
 
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w") as fh:
-            for key in sorted(root_attrs):
-                fh.attrs[key] = root_attrs[key]
-            for name in sorted(data):
-                _write_dataset(fh, spec.dataset(name), data[name])
-    return path
+
+class ArtifactWriter:
+    """Write an artifact whose large datasets are filled piece by piece.
+
+    Use it for data that does not fit in memory (frames of every view). Small
+    arrays are given whole in ``data``; large ones are declared by shape in
+    ``streamed`` and filled through ``writer[name][index] = values``. Every dataset
+    is created on entry, in sorted order, so identical content written in the same
+    order gives identical bytes; the file appears at ``path`` only when the block
+    exits without an exception.
+
+    Parameters
+    ----------
+    path : path-like
+    format_name : str
+    data : mapping of str to array-like, optional
+        Datasets written whole on entry.
+    streamed : mapping of str to tuple of int
+        Dataset name -> shape, created zero-filled (chunked per leading index and
+        gzip-compressed) and written by the caller.
+    params, inputs, attrs
+        As in :func:`write_artifact`.
+
+    Examples
+    --------
+    >>> with ArtifactWriter(out, "masks", data=small,                 # doctest: +SKIP
+    ...                     streamed={"masks": (V, T, H, W)}) as w:
+    ...     for t in range(T):
+    ...         w["masks"][:, t] = masks_at(t)
+    """
+
+    def __init__(self, path, format_name: str, *, data: Mapping[str, Any] | None = None,
+                 streamed: Mapping[str, tuple[int, ...]], params=None, inputs=None, attrs=None):
+        self.path = Path(path)
+        self.spec = get_format(format_name)
+        self._data = {name: _as_stored(value, self.spec.dataset(name).dtype)
+                      for name, value in (data or {}).items()}
+        self._streamed = {name: tuple(int(n) for n in shape) for name, shape in streamed.items()}
+        both = sorted(set(self._data) & set(self._streamed))
+        if both:
+            raise ValueError(f"{self.spec.name}: datasets {both} given both whole and streamed")
+        placeholders = {
+            name: np.broadcast_to(np.zeros((), dtype=np.dtype(self.spec.dataset(name).dtype)), shape)
+            for name, shape in self._streamed.items()
+        }
+        _check_against_spec(self.spec, {**self._data, **placeholders})
+        self._root_attrs = _root_attrs(self.spec, params, inputs, attrs)
+        self._atomic = None
+        self._fh = None
+
+    def __enter__(self) -> "ArtifactWriter":
+        self._atomic = atomic_path(self.path)
+        tmp = self._atomic.__enter__()
+        try:
+            self._fh = h5py.File(tmp, "w")
+            for key in sorted(self._root_attrs):
+                self._fh.attrs[key] = self._root_attrs[key]
+            for name in sorted({*self._data, *self._streamed}):
+                ds_spec = self.spec.dataset(name)
+                if name in self._data:
+                    _write_dataset(self._fh, ds_spec, self._data[name])
+                else:
+                    _create_streamed(self._fh, ds_spec, self._streamed[name])
+        except BaseException:
+            self._close(*sys.exc_info())
+            raise
+        return self
+
+    def __getitem__(self, name: str) -> h5py.Dataset:
+        if name not in self._streamed:
+            raise KeyError(f"{self.spec.name}: {name!r} is not a streamed dataset")
+        return self._fh[name]
+
+    def __exit__(self, exc_type, exc, tb):
+        self._close(exc_type, exc, tb)
+        return False
+
+    def _close(self, exc_type, exc, tb) -> None:
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+        if self._atomic is not None:
+            atomic, self._atomic = self._atomic, None
+            atomic.__exit__(exc_type, exc, tb)
+
+
+def _create_streamed(fh: h5py.File, ds_spec, shape: tuple[int, ...]) -> None:
+    dtype = _STR if ds_spec.dtype == "str" else np.dtype(ds_spec.dtype)
+    kwargs: dict[str, Any] = {"track_times": False, "fillvalue": 0}
+    if math.prod(shape) and ds_spec.dtype != "str":
+        # One chunk per view and frame: streamed data is written and read frame-wise.
+        layout = next(dims for dims in ds_spec.dims if len(dims) == len(shape))
+        per_item = tuple(1 if dim in _PER_ITEM_DIMS else n for dim, n in zip(layout, shape))
+        kwargs.update(chunks=_chunk_shape(per_item, np.dtype(ds_spec.dtype).itemsize),
+                      compression="gzip", compression_opts=_GZIP_LEVEL, shuffle=True)
+    dset = fh.create_dataset(ds_spec.name, shape=shape, dtype=dtype, **kwargs)
+    _set_dataset_attrs(dset, ds_spec, len(shape))
 
 
 def _write_dataset(fh: h5py.File, ds_spec, array: np.ndarray) -> None:
@@ -213,7 +317,11 @@ def _write_dataset(fh: h5py.File, ds_spec, array: np.ndarray) -> None:
             shuffle=True,
         )
     dset = fh.create_dataset(ds_spec.name, data=array, **kwargs)
-    layout = next(dims for dims in ds_spec.dims if len(dims) == array.ndim)
+    _set_dataset_attrs(dset, ds_spec, array.ndim)
+
+
+def _set_dataset_attrs(dset: h5py.Dataset, ds_spec, ndim: int) -> None:
+    layout = next(dims for dims in ds_spec.dims if len(dims) == ndim)
     dset.attrs["dims"] = np.asarray(layout, dtype=_STR)
     dset.attrs["doc"] = ds_spec.doc
     dset.attrs["unit"] = ds_spec.unit
@@ -282,6 +390,27 @@ def read_artifact(path: str | os.PathLike, format_name: str) -> Artifact:
         Missing or unreadable file, wrong format, incompatible version, missing
         required dataset or dims that do not match the spec.
     """
+    with open_artifact(path, format_name) as lazy:
+        data = {name: (np.asarray(dset.asstr()[()], dtype=str)
+                       if lazy.format.dataset(name).dtype == "str" else dset[()])
+                for name, dset in lazy.data.items()}
+    return Artifact(lazy.path, lazy.format, lazy.version, lazy.params, lazy.inputs,
+                    lazy.attrs, data)
+
+
+@contextlib.contextmanager
+def open_artifact(path: str | os.PathLike, format_name: str) -> Iterator[Artifact]:
+    """Open and check an artifact without reading its datasets.
+
+    Same checks as :func:`read_artifact`, but the :class:`Artifact` yielded holds
+    open :class:`h5py.Dataset` objects (read slices as needed, e.g.
+    ``art["images"][view, frame]``); they are valid inside the ``with`` block only.
+
+    Raises
+    ------
+    InputError
+        As :func:`read_artifact`.
+    """
     spec = get_format(format_name)
     path = Path(path)
     if not path.is_file():
@@ -292,23 +421,7 @@ def read_artifact(path: str | os.PathLike, format_name: str) -> Artifact:
         raise InputError(f"{path}: not a readable HDF5 file ({exc}); "
                          f"expected a {spec.name!r} artifact") from None
     with fh:
-        found = fh.attrs.get("vessel4d-format")
-        found = found.decode() if isinstance(found, bytes) else found
-        if found != spec.name:
-            raise InputError(
-                f"{path}: vessel4d-format is {found!r}, expected {spec.name!r}"
-            )
-        version = str(fh.attrs.get("format-version", ""))
-        try:
-            ok = (_major_minor(version)[0] == _major_minor(spec.version)[0]
-                  and _major_minor(version) <= _major_minor(spec.version))
-        except ValueError:
-            ok = False
-        if not ok:
-            raise InputError(
-                f"{path}: {spec.name!r} format-version is {version!r}, this vessel4d "
-                f"reads {spec.version.split('.')[0]}.x up to {spec.version}"
-            )
+        version = _check_header(fh, spec, path)
         data = {}
         for ds in spec.datasets:
             if ds.name not in fh:
@@ -322,10 +435,7 @@ def read_artifact(path: str | os.PathLike, format_name: str) -> Artifact:
                 raise InputError(
                     f"{path}: dataset {ds.name!r} has dims {dims}, expected one of {ds.dims}"
                 )
-            if ds.dtype == "str":
-                data[ds.name] = np.asarray(dset.asstr()[()], dtype=str)
-            else:
-                data[ds.name] = dset[()]
+            data[ds.name] = dset
         attrs = {}
         for key in spec.attrs:
             if key in fh.attrs:
@@ -333,11 +443,32 @@ def read_artifact(path: str | os.PathLike, format_name: str) -> Artifact:
                 attrs[key] = value.item() if isinstance(value, np.generic) else value
         params = json.loads(fh.attrs.get("params", "{}"))
         inputs = json.loads(fh.attrs.get("inputs", "{}"))
+        shapes = {name: np.broadcast_to(np.zeros((), dtype=np.uint8), dset.shape)
+                  for name, dset in data.items()}
+        try:
+            _check_against_spec(spec, shapes)
+        except ValueError as exc:
+            raise InputError(f"{path}: {exc}") from None
+        yield Artifact(path, spec, version, params, inputs, attrs, data)
+
+
+def _check_header(fh: h5py.File, spec: FormatSpec, path: Path) -> str:
+    found = fh.attrs.get("vessel4d-format")
+    found = found.decode() if isinstance(found, bytes) else found
+    if found != spec.name:
+        raise InputError(f"{path}: vessel4d-format is {found!r}, expected {spec.name!r}")
+    version = str(fh.attrs.get("format-version", ""))
     try:
-        _check_against_spec(spec, data)
-    except ValueError as exc:
-        raise InputError(f"{path}: {exc}") from None
-    return Artifact(path, spec, version, params, inputs, attrs, data)
+        ok = (_major_minor(version)[0] == _major_minor(spec.version)[0]
+              and _major_minor(version) <= _major_minor(spec.version))
+    except ValueError:
+        ok = False
+    if not ok:
+        raise InputError(
+            f"{path}: {spec.name!r} format-version is {version!r}, this vessel4d "
+            f"reads {spec.version.split('.')[0]}.x up to {spec.version}"
+        )
+    return version
 
 
 def describe_artifact(path: str | os.PathLike) -> str:

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 #: Dimensions whose length is fixed by definition.
 FIXED_DIM_SIZES = {"xyz": 3, "rgb": 3, "endpoint": 2, "quaternion": 4, "corner": 3,
-                   "row": 3, "col": 3, "wh": 2}
+                   "row": 3, "col": 3, "wh": 2, "uv": 2, "box": 4}
 
 
 @dataclass(frozen=True)
@@ -236,8 +236,114 @@ SYNTHETIC_GT = FormatSpec(
     },
 )
 
+FRAMES = FormatSpec(
+    name="frames",
+    version="1.0.0",
+    doc="Decoded, synchronised, trimmed and downsampled frames of every camera view.",
+    datasets=(
+        _d("images", ("view", "frame", "height", "width", "rgb"), "1", "uint8",
+           "RGB frames, chunked per frame"),
+        _d("time_s", ("frame",), "s", "float64", "frame times, t = 0 at the trim start"),
+        _d("view_names", ("view",), "1", "str", "camera name of each view"),
+        _d("source_frame", ("view", "frame"), "1", "int64",
+           "index of each frame in its view's decoded source stream (after sync offsets)"),
+        _d("sync/offset_frames", ("view",), "1", "int64",
+           "frames by which each view lags the reference view (0 without sync)"),
+        _d("sync/event_frame", ("view",), "1", "int64",
+           "source frame of the detected light-toggle event; -1 when not searched"),
+        _d("sync/brightness", ("view", "source_frame"), "1", "float32",
+           "mean frame brightness in [0, 1] over the sync search window (NaN past a "
+           "view's end)", required=False),
+    ),
+    attrs={
+        "source_layout": "composite, videos or images",
+        "fps": "frame rate of the stored frames (Hz), after downsampling",
+        "source_fps": "frame rate of the decoded source (Hz)",
+        "synced": "whether the sync offsets were detected and applied",
+    },
+)
+
+CALIBRATION = FormatSpec(
+    name="calibration",
+    version="1.0.0",
+    doc="Calibrated cameras of one rig session: intrinsics, distortion and world -> camera "
+        "extrinsics (world = the board at the reference pose, mm).",
+    datasets=(
+        _d("camera_names", ("camera",), "1", "str", "camera names"),
+        _d("K", ("camera", "row", "col"), "px", "float64", "intrinsic matrices"),
+        _d("dist", ("camera", "coefficient"), "1", "float64",
+           "OpenCV distortion coefficients (k1, k2, p1, p2, k3, ...)"),
+        _d("R_cam_world", ("camera", "row", "col"), "1", "float64",
+           "world -> camera rotations (p_cam = R p_world + t)"),
+        _d("t_cam_world", ("camera", "xyz"), "mm", "float64", "world -> camera translations"),
+        _d("image_size", ("camera", "wh"), "px", "int32", "image width and height"),
+        _d("rms_px", ("camera",), "px", "float64",
+           "RMS reprojection error: sqrt(mean squared Euclidean corner distance) over all "
+           "of the camera's board views"),
+        _d("n_views", ("camera",), "1", "int32", "board views used per camera"),
+        _d("intrinsics_group", ("camera",), "1", "int32",
+           "cameras with equal values share one intrinsic model"),
+        _d("corner_order", ("camera",), "1", "str",
+           "order applied to the detected reference-view grid: identity, rot180, flip_lr "
+           "or flip_ud"),
+        _d("order_source", ("camera",), "1", "str",
+           "how the order was resolved: marker, override, unique or prior (guessed)"),
+        _d("board/corners", ("corner", "xyz"), "mm", "float64",
+           "inner board corners in the board (world) frame, row-major"),
+        _d("corners/detected", ("camera", "corner", "uv"), "px", "float64",
+           "detected reference-view corners, in board order"),
+        _d("corners/reprojected", ("camera", "corner", "uv"), "px", "float64",
+           "board corners reprojected with the calibrated camera"),
+    ),
+    attrs={
+        "board": "JSON board description (type, inner corners, square size, marker)",
+        "intrinsics_mode": "shared or per-camera",
+        "distortion_model": "name of the distortion model",
+        "refined": "whether the joint least-squares refinement ran",
+    },
+)
+
+MASKS = FormatSpec(
+    name="masks",
+    version="1.0.0",
+    doc="Vessel masks of every view and frame, with a coverage report.",
+    datasets=(
+        _d("masks", ("view", "frame", "height", "width"), "1", "bool",
+           "True on vessel pixels, chunked per frame"),
+        _d("coverage", ("view", "frame"), "1", "float64", "mask fraction of the image"),
+        _d("flicker", ("view", "frame"), "1", "bool",
+           "sudden coverage change against the previous frame (re-prompt candidates)"),
+        _d("view_names", ("view",), "1", "str", "camera name of each view"),
+        _d("time_s", ("frame",), "s", "float64", "frame times (as in frames.h5)"),
+    ),
+    attrs={"backend": "threshold or sam2"},
+)
+
+VIEWS = FormatSpec(
+    name="views",
+    version="1.0.0",
+    doc="Reconstruction-ready views: masked, undistorted, cropped (and resized) frames with "
+        "the exactly adjusted pinhole cameras.",
+    datasets=(
+        _d("images", ("view", "frame", "height", "width", "rgb"), "1", "uint8",
+           "RGB frames, non-vessel pixels black, chunked per frame"),
+        _d("masks", ("view", "frame", "height", "width"), "1", "bool", "vessel masks"),
+        _d("view_names", ("view",), "1", "str", "camera name of each view"),
+        _d("time_s", ("frame",), "s", "float64", "frame times"),
+        _d("K", ("view", "row", "col"), "px", "float64",
+           "intrinsics of the cropped, resized view (pinhole, no distortion)"),
+        _d("R_cam_world", ("view", "row", "col"), "1", "float64", "world -> camera rotations"),
+        _d("t_cam_world", ("view", "xyz"), "mm", "float64", "world -> camera translations"),
+        _d("image_size", ("view", "wh"), "px", "int32", "view width and height"),
+        _d("crop_box", ("view", "box"), "px", "int32",
+           "crop in the source image: x0, y0, width, height"),
+    ),
+    attrs={"undistorted": "whether lens distortion was removed before cropping"},
+)
+
 FORMATS: dict[str, FormatSpec] = {
-    spec.name: spec for spec in (TRAJECTORIES, CLUSTERS, GRAPH, TRACKS, METRICS, SYNTHETIC_GT)
+    spec.name: spec for spec in (TRAJECTORIES, CLUSTERS, GRAPH, TRACKS, METRICS, SYNTHETIC_GT,
+                                    FRAMES, CALIBRATION, MASKS, VIEWS)
 }
 
 
