@@ -7,6 +7,10 @@
 # against the directory snakemake runs in (the repository root).
 trials: config/trials.tsv
 
+# Rig-session sheet (tab-separated): one row per calibration session, named by the
+# trials' `session` column. Only sessions that some trial uses are calibrated.
+sessions: config/sessions.tsv
+
 # Primitive filters applied before clustering (paper supplement S1.2).
 filter:
   min_radius_mm: 0.07      # drop primitives whose largest 1-sigma axis is below this (mm)
@@ -43,6 +47,52 @@ stress:
 metrics:
   primary_variant: scf
 
+# Recording -> frames.h5 (paper: "Imaging hardware and acquisition"; docs/ingest.md).
+ingest:
+  grid: [3, 3]             # OBS composite tiles (rows, cols), row-major in camera order
+  tile_px: null            # tile size (px); null: composite size / grid (1360 for 4080 x 4080)
+  stride: null             # keep every stride-th frame (null: see the targets)
+  target_frames: null      # or: downsample to about this many frames per view
+  target_total_frames: null  # or: about this many frames over all views (paper: ~1000 over nine)
+  sync: true               # align views on the light-toggle brightness step
+  sync_window_s: null      # search the step in the first seconds only (null: whole recording)
+  reference_camera: null   # view the others are aligned to (null: the first)
+
+# Chessboard calibration, one per rig session (paper: "Multi-camera calibration and metric
+# scaling"; docs/calibration.md). The marker and per-camera order overrides of a session
+# are columns of the session sheet.
+calibration:
+  inner_corners: [7, 5]    # 8 x 6 squares
+  square_mm: 7.74375       # metric scale straight from the square size (no fudge factor)
+  first_square: black      # colour of the square at the board's (-x, -y) corner
+  board_type: chessboard   # chessboard | charuco (cv2.aruco; then set aruco_* below)
+  aruco_dictionary: DICT_4X4_50
+  aruco_marker_mm: null    # ChArUco marker side (mm)
+  marker_corner: first     # outer corner the session's marker dot sits at: first|x_end|y_end|last
+  fix_aspect_ratio: true   # square pixels (fx = fy): needed for accurate single-view calibrations
+  video_stride: 20         # video inputs: use every 20th frame as a board view
+  intrinsics: auto         # auto: shared when every camera sees one pose, else per-camera
+  distortion: plain5       # k1 k2 p1 p2 k3 (OpenCV's default model)
+  refine: false            # joint least-squares refinement of all cameras
+
+# Vessel masks (paper: "Video segmentation and background suppression"; docs/segmentation.md).
+segmentation:
+  backend: threshold       # threshold | sam2 (a trial's `segmentation` column overrides)
+  flicker_threshold: 0.25  # flag |coverage change| > this x the view's median coverage
+  threshold_preset: auto   # black-background | uv-benchtop | auto (synthetic: by variant)
+  threshold: {}            # overrides of the preset's parameters (docs/segmentation.md)
+  sam2:                    # docs/sam2.md; needs `pip install ".[sam2]"` and real weights
+    checkpoint: null       # local SAM 2.1 checkpoint (.pt); nothing is downloaded
+    model_config: configs/sam2.1/sam2.1_hiera_t.yaml
+    device: cpu
+
+# Reconstruction-ready views (docs/views.md): square crop around the board origin's
+# projection, in calibration pixels (1200 at full resolution), K adjusted exactly.
+views:
+  size_px: 1200
+  resize_px: null          # optional output size for CPU runs (null: keep the crop size)
+  undistort: true          # remove lens distortion before cropping
+
 # Synthetic ICA/MCA phantom trials (rows of the sheet with source_format "synthetic";
 # their condition is bulk, pull, bench-cervical or bench-terminus, magnitude_mm the
 # nominal displacement). CPU-sized defaults; the paper's rig at full resolution is
@@ -60,6 +110,10 @@ synthetic:
   supersample: 3           # anti-aliasing: supersample x supersample rays per pixel
   voxel_mm: 0.25           # marching-cubes voxel of the phantom surface
   roi_radius_mm: 3.0       # radius of the R1..R5 ROI spheres
+  lead_in_frames: 6        # light-off/on frames before frame 0 (a sync event to detect)
+  sync_offsets_frames: [0, 1, 0, 2, 0, 1, 0, 0, 1]  # planted per-camera lags (frames)
+  calibration_scale: 1.0   # chessboard stills at full resolution, like a real rig
+  board_marker: blue       # orientation dot outside the board's first corner (null: none)
 
 # The oracle reconstruction source (sheet rows with source_format "oracle" and the name
 # of a synthetic trial as source): a DIAGNOSTIC that samples primitives on the ground

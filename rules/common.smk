@@ -32,7 +32,7 @@ def read_trial_sheet(path):
         )
     # Empty cells are absent values; numeric columns become numbers for the schema.
     sheet = sheet.replace("", None)
-    for column in ("mm_per_unit", "fps", "magnitude_mm"):
+    for column in ("mm_per_unit", "fps", "magnitude_mm", "start_s", "end_s"):
         if column in sheet.columns:
             sheet[column] = sheet[column].map(number_or_text, na_action="ignore")
     try:
@@ -48,9 +48,10 @@ def read_trial_sheet(path):
 TRIALS = read_trial_sheet(config["trials"])
 SYNTHETIC = TRIALS[TRIALS["source_format"] == "synthetic"]
 ORACLE = TRIALS[TRIALS["source_format"] == "oracle"]
-IMPORTED = TRIALS[~TRIALS["source_format"].isin(["synthetic", "oracle"])]
-# Trials that have per-frame primitives and go through the analysis.
-ANALYSED = TRIALS[TRIALS["source_format"] != "synthetic"]
+IMPORTED = TRIALS[TRIALS["source_format"].isin(["trajectories-h5", "ply-4dgs", "npy-xyzrgb"])]
+# Trials that have per-frame primitives and go through the analysis (recordings join
+# once reconstruction exists).
+ANALYSED = TRIALS[TRIALS.index.isin(IMPORTED.index) | (TRIALS["source_format"] == "oracle")]
 
 
 def check_oracle_sources():
@@ -63,6 +64,64 @@ def check_oracle_sources():
 
 
 check_oracle_sources()
+
+SESSION_COLUMNS = ["session", "calibration"]
+
+
+def read_session_sheet(path):
+    try:
+        sheet = pd.read_csv(path, sep="\t", comment="#", dtype=str, keep_default_na=False)
+    except FileNotFoundError:
+        raise WorkflowError(f"{path}: session sheet not found (config key 'sessions')")
+    missing = [c for c in SESSION_COLUMNS if c not in sheet.columns]
+    if missing:
+        raise WorkflowError(
+            f"{path}: session sheet is missing column(s) {', '.join(missing)}; "
+            f"expected at least: {', '.join(SESSION_COLUMNS)}"
+        )
+    sheet = sheet.replace("", None)
+    try:
+        validate(sheet, "../workflow/schemas/sessions.schema.yaml", set_default=False)
+    except WorkflowError as exc:
+        raise WorkflowError(f"{path}: invalid session sheet", exc)
+    duplicated = sheet["session"][sheet["session"].duplicated()].tolist()
+    if duplicated:
+        raise WorkflowError(f"{path}: session names must be unique; repeated: {duplicated}")
+    return sheet.set_index("session", drop=False)
+
+
+SESSIONS = read_session_sheet(config["sessions"])
+
+
+def sheet_value(table, name, column):
+    """A cell of a sheet, or None when the column is absent or the cell empty."""
+    if column not in table.columns:
+        return None
+    value = table.loc[name, column]
+    return None if value is None or pd.isna(value) else value
+
+
+# Trials that go through ingest -> segment -> views: recordings, and synthetic trials
+# that name a rig session.
+FRONT = TRIALS[
+    (TRIALS["source_format"] == "recording")
+    | ((TRIALS["source_format"] == "synthetic")
+       & TRIALS.index.map(lambda t: sheet_value(TRIALS, t, "session") is not None))
+]
+FRONT_SYNTHETIC = FRONT[FRONT["source_format"] == "synthetic"]
+
+
+def check_sessions():
+    named = {sheet_value(TRIALS, t, "session") for t in FRONT.index}
+    unknown = sorted(named - set(SESSIONS.index) - {None})
+    if unknown:
+        raise WorkflowError(
+            f"{config['trials']}: trials name session(s) {unknown} that are not in "
+            f"{config['sessions']}"
+        )
+
+
+check_sessions()
 
 
 def names_regex(table):
@@ -152,4 +211,98 @@ ALL_OUTPUTS = [
     *(expand("results/figures/{name}.png", name=FIGURES) if HAS_VALIDATION_FIGURES else []),
     *expand("results/videos/{trial}_{kind}.mp4", trial=ANALYSED.index,
             kind=["displacement", "stress"]),
+    *expand("results/sessions/{session}/calibration.h5",
+            session=sorted({sheet_value(TRIALS, t, "session") for t in FRONT.index})),
+    *expand("results/trials/{trial}/views.h5", trial=FRONT.index),
+    *expand("results/validation/{trial}_front.csv", trial=FRONT_SYNTHETIC.index),
 ]
+
+
+def trial_session(wildcards):
+    return sheet_value(TRIALS, wildcards.trial, "session")
+
+
+def recording_input(wildcards):
+    if TRIALS.loc[wildcards.trial, "source_format"] == "synthetic":
+        return f"results/synthetic/{wildcards.trial}/recording"
+    return TRIALS.loc[wildcards.trial, "source"]
+
+
+def ingest_options(wildcards):
+    """ingest_recording keywords: config section plus the trial's trim times."""
+    options = dict(config["ingest"])
+    trial = wildcards.trial
+    start, end = sheet_value(TRIALS, trial, "start_s"), sheet_value(TRIALS, trial, "end_s")
+    if TRIALS.loc[trial, "source_format"] == "synthetic" and start is None:
+        # The generated lead-in (light off, then on) precedes ground-truth frame 0.
+        fps = optional_number(TRIALS.loc[trial, "fps"]) or 20.0
+        start = config["synthetic"]["lead_in_frames"] / fps
+    options.update(start_s=float(start or 0.0), end_s=optional_number(end))
+    return options
+
+
+def session_calibration_input(wildcards):
+    return SESSIONS.loc[wildcards.session, "calibration"]
+
+
+def parse_order_overrides(text, session):
+    """'cam3=rot180 cam8=flip_lr' -> {'cam3': 'rot180', 'cam8': 'flip_lr'}."""
+    overrides = {}
+    for item in (text or "").replace(",", " ").split():
+        camera, sep, order = item.partition("=")
+        if not sep or not camera or not order:
+            raise WorkflowError(
+                f"{config['sessions']}: session {session}: order_overrides entry {item!r} "
+                f"is not CAMERA=ORDER"
+            )
+        overrides[camera] = order
+    return overrides
+
+
+def calibration_options(wildcards):
+    session = wildcards.session
+    return dict(
+        config["calibration"],
+        marker=sheet_value(SESSIONS, session, "marker"),
+        order_overrides=parse_order_overrides(
+            sheet_value(SESSIONS, session, "order_overrides"), session),
+    )
+
+
+def trial_calibration(wildcards):
+    return f"results/sessions/{trial_session(wildcards)}/calibration.h5"
+
+
+def prompts_input(wildcards):
+    value = sheet_value(TRIALS, wildcards.trial, "prompts")
+    return [] if value is None else [value]
+
+
+def segmentation_options(wildcards):
+    """segment_frames keywords: backend (sheet or config) and its parameters."""
+    section = config["segmentation"]
+    trial = wildcards.trial
+    backend = sheet_value(TRIALS, trial, "segmentation") or section["backend"]
+    options = dict(backend=backend, flicker_threshold=section["flicker_threshold"])
+    if backend == "sam2":
+        return dict(options, **section["sam2"])
+    preset = section["threshold_preset"]
+    if preset == "auto":
+        # Synthetic trials: the preset follows the rendered variant.
+        benchtop = (TRIALS.loc[trial, "source_format"] == "synthetic"
+                    and synthetic_variant(wildcards) == "benchtop")
+        preset = "uv-benchtop" if benchtop else "black-background"
+    return dict(options, threshold_preset=preset, threshold=dict(section["threshold"] or {}))
+
+
+def synthetic_variant(wildcards):
+    """The rendered variant of a synthetic trial (config "auto": benchtop for bench-*)."""
+    variant = config["synthetic"]["variant"]
+    if variant == "auto":
+        return "benchtop" if str(TRIALS.loc[wildcards.trial, "condition"]).startswith("bench") \
+            else "clean"
+    return variant
+
+
+def views_options(wildcards):
+    return dict(config["views"])

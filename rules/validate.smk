@@ -51,3 +51,28 @@ rule validation_tables:
         "../envs/vessel4d.yaml"
     script:
         "../workflow/scripts/validation_tables.py"
+
+
+rule validate_front:
+    input:
+        gt="results/synthetic/{trial}/gt.h5",
+        calibration=trial_calibration,
+        masks="results/trials/{trial}/masks.h5",
+        views="results/trials/{trial}/views.h5",
+    output:
+        table=report(
+            "results/validation/{trial}_front.csv",
+            caption="../workflow/report/front_validation.rst",
+            category="Synthetic validation tables",
+        ),
+    wildcard_constraints:
+        trial=names_regex(FRONT_SYNTHETIC),
+    params:
+        trial="{trial}",
+        code=stage_digest("validate_front"),
+    log:
+        "results/logs/{trial}/validate_front.log",
+    conda:
+        "../envs/vessel4d.yaml"
+    script:
+        "../workflow/scripts/validate_front.py"

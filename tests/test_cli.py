@@ -48,7 +48,7 @@ def test_bad_input_is_one_message_and_exit_1(tmp_path):
 def test_synthesize_writes_a_trial(tmp_path):
     out = tmp_path / "synth"
     _cli("synthesize", "--condition", "bench-cervical", "--frames", "2", "--scale", "0.1",
-         "--layout", "composite", "--out", str(out))
+         "--layout", "composite", "--calibration-scale", "0.1", "--out", str(out))
     gt = read_artifact(out / "gt.h5", "synthetic-gt")
     assert gt.attrs["condition"] == "bench-cervical" and gt.attrs["magnitude_mm"] == 4.0
     assert gt.attrs["variant"] == "benchtop"

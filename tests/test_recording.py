@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 import yaml
 
-from vessel4d.io.recording import RecordingWriter, composite_grid, tile_views
+from vessel4d.errors import InputError
+from vessel4d.io.recording import (RecordingWriter, composite_grid, read_recording_metadata,
+                                   tile_views)
 
 
 def _frames(n_frames=3, n_cams=9, h=24, w=32, seed=0):
@@ -63,3 +65,23 @@ def test_failure_leaves_no_folder(tmp_path):
             rec.add_frame(_frames(n_cams=2)[0])
             rec.add_frame(np.zeros((2, 5, 5, 3), dtype=np.uint8))  # size changes: error
     assert list(tmp_path.iterdir()) == []
+
+
+def test_read_recording_metadata(tmp_path):
+    names = [f"cam{k + 1}" for k in range(5)]
+    with RecordingWriter(tmp_path / "rec", names, fps=25, layout="composite") as rec:
+        rec.add_frame(_frames(1, n_cams=5)[0])
+    meta = read_recording_metadata(tmp_path / "rec")
+    assert meta["layout"] == "composite" and meta["fps"] == 25.0 and meta["cameras"] == names
+    assert meta["composite"]["grid"] == [2, 3] and meta["view_size_px"] == [32, 24]
+    path = tmp_path / "rec" / "recording.yaml"
+    for field, value, match in (("fps", 0, "'fps'"), ("layout", "tiles", "'layout'"),
+                                ("cameras", ["a", "a"], "'cameras'"),
+                                ("composite", {"file": "x.mkv", "grid": [1, 2]}, "composite.grid"),
+                                ("format", "other", "'format'")):
+        broken = dict(meta, **{field: value})
+        path.write_text(yaml.safe_dump(broken))
+        with pytest.raises(InputError, match=match):
+            read_recording_metadata(tmp_path / "rec")
+    with pytest.raises(InputError, match="not found"):
+        read_recording_metadata(tmp_path)

@@ -13,7 +13,8 @@ from scipy.spatial import cKDTree
 from vessel4d.io import read_artifact
 from vessel4d.io.regions import read_rois
 from vessel4d.synthetic import cameras as cams
-from vessel4d.synthetic.generate import SynthesisConfig, synthesize
+from vessel4d.synthetic.generate import (LIGHT_OFF_FRACTION, SynthesisConfig,
+                                         board_marker_geometry, synthesize)
 
 # 4 x 4 rays per pixel: the anti-aliased coverage then resolves the thin (5-10 px)
 # vessel's limbs finely enough for the projection test below.
@@ -47,6 +48,8 @@ def test_trial_layout(pull_trial):
     first = iio.imread(pull_trial / "recording" / "cam1" / "000000.png")
     assert first.shape == (272, 272, 3)
     assert len(list((pull_trial / "calibration").glob("cam*.png"))) == 9
+    # calibration stills at full resolution by default, like a real rig's
+    assert iio.imread(pull_trial / "calibration" / "cam1.png").shape == (1360, 1360, 3)
     rois = read_rois(pull_trial / "rois.yaml")
     assert [r.name for r in rois] == ["R1", "R2", "R3", "R4", "R5"]
     gt = read_artifact(pull_trial / "gt.h5", "synthetic-gt")
@@ -96,7 +99,8 @@ def test_beads_are_visible_and_move_with_the_surface(pull_trial):
 def test_bulk_keeps_every_edge_length(tmp_path):
     out = tmp_path / "bulk"
     synthesize(out, SynthesisConfig(condition="bulk", magnitude_mm=14.0, n_frames=3,
-                                    scale=0.1, n_surface_samples=2000), progress=False)
+                                    scale=0.1, n_surface_samples=2000, calibration_scale=None),
+               progress=False)
     gt = read_artifact(out / "gt.h5", "synthetic-gt")
     v, e = gt["mesh/vertices"], gt["mesh/edges"]
     lengths = np.linalg.norm(v[:, e[:, 0]] - v[:, e[:, 1]], axis=-1)
@@ -105,8 +109,10 @@ def test_bulk_keeps_every_edge_length(tmp_path):
 
 
 def test_same_seed_gives_identical_bytes(tmp_path):
+    # low-res calibration renders: full-res ones take ~13 s and are tested above
     config = SynthesisConfig(condition="bench-terminus", n_frames=2, scale=0.1,
-                             n_surface_samples=2000, layout="composite")
+                             n_surface_samples=2000, layout="composite", calibration_scale=None,
+                             lead_in_frames=2, sync_offsets_frames=(1, 0, 0, 0, 0, 0, 0, 0, 2))
     synthesize(tmp_path / "a", config, progress=False)
     synthesize(tmp_path / "b", config, progress=False)
     assert _digests(tmp_path / "a") == _digests(tmp_path / "b")
@@ -116,5 +122,88 @@ def test_same_seed_gives_identical_bytes(tmp_path):
     import imageio_ffmpeg
     reader = imageio_ffmpeg.read_frames(str(tmp_path / "a" / "recording" / "composite.mkv"))
     meta = next(reader)
-    frame = np.frombuffer(next(reader), np.uint8).reshape(meta["size"][1], meta["size"][0], 3)
-    assert np.median(frame) > 5
+    frames = [np.frombuffer(f, np.uint8).reshape(meta["size"][1], meta["size"][0], 3)
+              for f in reader]
+    assert len(frames) == 2 + 2 + 2          # lead-in + T + max lag
+    # benchtop-like: no black background once every camera shows the lit scene (frame 4);
+    # frame 0 is dark in every tile (light off)
+    assert np.median(frames[4]) > 5 and np.median(frames[0]) <= 3
+
+
+def test_board_marker_geometry_and_metadata(pull_trial):
+    rgb, centre, radius = board_marker_geometry("blue")
+    assert rgb == (0.15, 0.35, 1.0) and radius == 3.0
+    np.testing.assert_allclose(centre, (-34.975, -27.23125), rtol=0, atol=1e-12)
+    assert board_marker_geometry(None) is None
+    meta = yaml.safe_load((pull_trial / "calibration" / "metadata.yaml").read_text())
+    marker = meta["board"]["marker"]
+    assert marker.pop("centre_mm") == pytest.approx([-34.975, -27.23125], abs=1e-12)
+    assert marker == {"color": "blue", "rgb": [0.15, 0.35, 1.0], "radius_mm": 3.0,
+                      "corner": "first"}
+    assert meta["image_size_px"] == [1360, 1360] and meta["scale"] == 1.0
+    # the dot is rendered where the full-res camera projects its centre, in every view
+    rig = cams.paper_rig(scale=1.0)
+    for c, name in enumerate(rig.names):
+        image = iio.imread(pull_trial / "calibration" / f"{name}.png")
+        uv, _ = cams.project(rig, c, np.array([[*centre, 0.0]]))
+        u, v = np.rint(uv[0]).astype(int)
+        np.testing.assert_array_equal(image[v - 2:v + 3, u - 2:u + 3],
+                                      np.broadcast_to(np.rint(np.multiply(rgb, 255)), (5, 5, 3)))
+
+
+@pytest.fixture(scope="module")
+def sync_trial(tmp_path_factory):
+    out = tmp_path_factory.mktemp("synth") / "sync"
+    synthesize(out, SynthesisConfig(condition="pull", n_frames=3, scale=0.1, supersample=1,
+                                    n_surface_samples=2000, calibration_scale=None,
+                                    lead_in_frames=5, sync_offsets_frames=SYNC_OFFSETS),
+               progress=False)
+    return out
+
+
+SYNC_OFFSETS = (0, 2, 1, 3, 0, 1, 2, 0, 1)
+
+
+def test_planted_sync_event_timeline(sync_trial):
+    meta = yaml.safe_load((sync_trial / "recording" / "recording.yaml").read_text())
+    lead_in, lags, T = 5, np.array(SYNC_OFFSETS), 3
+    n = lead_in + T + lags.max()
+    assert meta["frames"] == n
+    # light on at tau = -(5 // 2) = -2, i.e. recording frame 5 - 2 + d_c of camera c
+    assert meta["synthetic_sync"] == {
+        "lead_in_frames": 5, "offsets_frames": list(SYNC_OFFSETS), "light_on_tau": -2,
+        "light_on_recording_frame": (3 + lags).tolist(),
+        "gt_frame0_recording_frame": (5 + lags).tolist()}
+    gt = read_artifact(sync_trial / "gt.h5", "synthetic-gt")
+    assert gt["time_s"].shape == (T,) and gt["silhouette_coverage"].shape[1] == T
+    for c, name in enumerate(meta["cameras"]):
+        frames = np.stack([iio.imread(sync_trial / "recording" / name / f"{i:06d}.png")
+                           for i in range(n)])
+        tau = np.arange(n) - lead_in - lags[c]
+        first = frames[lead_in + lags[c]]                    # GT frame 0
+        for i in range(n):
+            if tau[i] < -2:       # light off: the rest scene at 3 % (clean: no noise)
+                np.testing.assert_array_equal(
+                    frames[i], np.rint(first * LIGHT_OFF_FRACTION).astype(np.uint8))
+            elif tau[i] <= 0:     # light on, rest pose
+                np.testing.assert_array_equal(frames[i], first)
+            elif tau[i] >= T - 1:  # the last GT frame is held
+                np.testing.assert_array_equal(frames[i], frames[lead_in + lags[c] + T - 1])
+        # the GT frames themselves move (the pull deforms the vessel)
+        assert not np.array_equal(frames[lead_in + lags[c] + T - 1], first)
+
+
+def test_plain_trial_has_no_sync_block(pull_trial):
+    meta = yaml.safe_load((pull_trial / "recording" / "recording.yaml").read_text())
+    assert "synthetic_sync" not in meta and meta["frames"] == 4
+
+
+def test_bad_sync_options_are_rejected():
+    with pytest.raises(ValueError, match="sync_offsets_frames"):
+        SynthesisConfig(sync_offsets_frames=(0, 1)).resolved()
+    with pytest.raises(ValueError, match="sync_offsets_frames"):
+        SynthesisConfig(sync_offsets_frames=(0,) * 8 + (-1,)).resolved()
+    with pytest.raises(ValueError, match="lead_in_frames"):
+        SynthesisConfig(lead_in_frames=-1).resolved()
+    with pytest.raises(ValueError, match="board_marker"):
+        SynthesisConfig(board_marker="ultraviolet").resolved()

@@ -48,7 +48,8 @@ def test_gt_roi_max_medians_rigid_motion_has_zero_stress():
 def oracle_run(tmp_path_factory):
     root = tmp_path_factory.mktemp("oracle")
     synthesize(root / "synth", SynthesisConfig(condition="pull", magnitude_mm=3.0, n_frames=5,
-                                               scale=0.1, n_surface_samples=8000),
+                                               scale=0.1, n_surface_samples=8000,
+                                               calibration_scale=None),
                progress=False)
     trial = root / "trial"
     stages.oracle_source(root / "synth" / "gt.h5", trial / "trajectories.h5",

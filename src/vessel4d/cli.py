@@ -9,6 +9,11 @@ Examples
     vessel4d import tube.npy --format npy-xyzrgb --fps 20 --out trajectories.h5
     vessel4d analyze trajectories.h5 --rois resources/rois/tube.yaml --out results/mytrial
     vessel4d inspect results/mytrial/metrics.h5
+    vessel4d calibrate --images cam1=calib/cam1.png cam2=calib/cam2.png ... --board 7x5 \
+        --square-mm 7.74375 --marker blue --out calibration.h5
+    vessel4d ingest recording/ --start-s 0.3 --out frames.h5
+    vessel4d segment frames.h5 --out masks.h5
+    vessel4d views frames.h5 masks.h5 calibration.h5 --size-px 1200 --out views.h5
 """
 
 from __future__ import annotations
@@ -29,7 +34,9 @@ def _example(args) -> None:
 def _synthesize(args) -> None:
     options = dict(condition=args.condition, magnitude_mm=args.magnitude_mm,
                    n_frames=args.frames, scale=args.scale, seed=args.seed, fps=args.fps,
-                   rig=args.rig, layout=args.layout, variant=args.variant)
+                   rig=args.rig, layout=args.layout, variant=args.variant,
+                   lead_in_frames=args.lead_in_frames, calibration_scale=args.calibration_scale,
+                   board_marker=None if args.board_marker == "none" else args.board_marker)
     run_stage(stages.synthesize_trial, args.out, **options)
 
 
@@ -63,6 +70,81 @@ def _inspect(args) -> None:
     run_stage(lambda path: print(describe_artifact(path)), args.artifact)
 
 
+def _key_values(items, what: str) -> dict[str, str]:
+    """['cam1=a.png', ...] -> {'cam1': 'a.png'}; a malformed item is a usage error."""
+    pairs = {}
+    for item in items or ():
+        key, sep, value = item.partition("=")
+        if not sep or not key or not value:
+            raise SystemExit(f"vessel4d: {what} entry {item!r} is not NAME=VALUE")
+        if key in pairs:
+            raise SystemExit(f"vessel4d: {what} names {key!r} twice")
+        pairs[key] = value
+    return pairs
+
+
+def _board(text: str) -> tuple[int, int]:
+    try:
+        cols, rows = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--board must be INNERxINNER corners such as 7x5, got {text!r}") from None
+    return cols, rows
+
+
+def _calibrate(args) -> None:
+    from vessel4d.calibrate import calibrate_folder, calibrate_session
+
+    if bool(args.images) == bool(args.folder):
+        raise SystemExit("vessel4d calibrate: give either --images CAM=PATH ... or --folder DIR")
+    options = dict(inner_corners=args.board, square_mm=args.square_mm, marker=args.marker,
+                   first_square=args.first_square,
+                   order_overrides=_key_values(args.order, "--order"),
+                   intrinsics=args.intrinsics, distortion=args.distortion, refine=args.refine)
+    out = Path(args.out)
+    report = {}
+    if args.report_dir:
+        folder = Path(args.report_dir)
+        report = dict(corners_figure=folder / "corners.png", rig_figure=folder / "rig.png",
+                      report_csv=folder / "cameras.csv")
+    if args.folder:
+        run_stage(calibrate_folder, args.folder, out, **options, **report)
+    else:
+        run_stage(calibrate_session, _key_values(args.images, "--images"), out, **options,
+                  **report)
+
+
+def _ingest(args) -> None:
+    from vessel4d.ingest import ingest_recording
+
+    cameras = _key_values(args.camera, "--camera")
+    source = cameras if cameras else args.source
+    if bool(cameras) == bool(args.source):
+        raise SystemExit("vessel4d ingest: give either SOURCE or --camera CAM=PATH ...")
+    run_stage(ingest_recording, source, args.out, grid=tuple(args.grid), tile_px=args.tile_px,
+              fps=args.fps, start_s=args.start_s, end_s=args.end_s, stride=args.stride,
+              target_frames=args.target_frames, target_total_frames=args.target_total_frames,
+              sync=not args.no_sync, sync_window_s=args.sync_window_s,
+              reference_camera=args.reference_camera)
+
+
+def _segment(args) -> None:
+    from vessel4d.segment import segment_frames
+
+    stem = Path(args.out).with_suffix("")
+    run_stage(segment_frames, args.frames, args.out, backend=args.backend,
+              threshold_preset=args.preset, checkpoint=args.checkpoint,
+              model_config=args.model_config, prompts=args.prompts, device=args.device,
+              report_csv=f"{stem}_coverage.csv", report_figure=f"{stem}_coverage.png")
+
+
+def _views(args) -> None:
+    from vessel4d.views import prepare_views
+
+    run_stage(prepare_views, args.frames, args.masks, args.calibration, args.out,
+              size_px=args.size_px, resize_px=args.resize_px, undistort=not args.no_undistort)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="vessel4d", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"vessel4d {__version__}")
@@ -89,6 +171,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--layout", choices=("cameras", "composite"), default="cameras")
     p.add_argument("--variant", choices=("clean", "benchtop"),
                    help="default: benchtop for bench-* conditions, clean otherwise")
+    p.add_argument("--lead-in-frames", type=int, default=0,
+                   help="light-off/on frames before frame 0 (a sync event)")
+    p.add_argument("--calibration-scale", type=float, default=1.0,
+                   help="resolution scale of the chessboard stills (default: full resolution)")
+    p.add_argument("--board-marker", default="blue",
+                   help="colour of the board's orientation dot, or 'none'")
     p.add_argument("--out", required=True, help="output folder")
     p.set_defaults(func=_synthesize)
 
@@ -107,6 +195,67 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--curation")
     p.add_argument("--out", required=True, help="output folder")
     p.set_defaults(func=_analyze)
+
+    p = sub.add_parser("calibrate", help="calibrate a camera rig from chessboard stills or videos")
+    p.add_argument("--images", nargs="+", metavar="CAM=PATH",
+                   help="per camera: an image, a folder of images (first = reference pose) "
+                        "or a video")
+    p.add_argument("--folder", help="instead of --images: a folder of <camera>.<ext> images or "
+                                    "videos, or <camera>/ image folders")
+    p.add_argument("--board", type=_board, default=(7, 5), help="inner corners, e.g. 7x5")
+    p.add_argument("--square-mm", type=float, default=7.74375)
+    p.add_argument("--first-square", choices=("black", "white"), default="black",
+                   help="colour of the square at the board's (-x, -y) corner")
+    p.add_argument("--marker", help="colour of the orientation dot (blue, red, green, ...)")
+    p.add_argument("--order", nargs="+", metavar="CAM=ORDER",
+                   help="explicit corner order per camera: identity, rot180, flip_lr, flip_ud")
+    p.add_argument("--intrinsics", choices=("auto", "shared", "per-camera"), default="auto")
+    p.add_argument("--distortion", default="plain5")
+    p.add_argument("--refine", action="store_true", help="joint least-squares refinement")
+    p.add_argument("--report-dir", help="write corners.png, rig.png and cameras.csv here")
+    p.add_argument("--out", required=True, help="calibration.h5")
+    p.set_defaults(func=_calibrate)
+
+    p = sub.add_parser("ingest", help="decode, sync, trim and downsample a recording")
+    p.add_argument("source", nargs="?", help="recording folder (recording.yaml) or composite video")
+    p.add_argument("--camera", nargs="+", metavar="CAM=PATH",
+                   help="instead of SOURCE: one video or image folder per camera")
+    p.add_argument("--grid", type=int, nargs=2, default=(3, 3), metavar=("ROWS", "COLS"))
+    p.add_argument("--tile-px", type=int)
+    p.add_argument("--fps", type=float, help="source frame rate (required for image folders)")
+    p.add_argument("--start-s", type=float, default=0.0)
+    p.add_argument("--end-s", type=float)
+    p.add_argument("--stride", type=int)
+    p.add_argument("--target-frames", type=int, help="about this many frames per view")
+    p.add_argument("--target-total-frames", type=int,
+                   help="about this many frames over all views (paper: ~1000)")
+    p.add_argument("--no-sync", action="store_true", help="do not align on the light toggle")
+    p.add_argument("--sync-window-s", type=float)
+    p.add_argument("--reference-camera")
+    p.add_argument("--out", required=True, help="frames.h5")
+    p.set_defaults(func=_ingest)
+
+    p = sub.add_parser("segment", help="vessel masks of every view and frame")
+    p.add_argument("frames")
+    p.add_argument("--backend", choices=("threshold", "sam2"), default="threshold")
+    p.add_argument("--preset", choices=("black-background", "uv-benchtop"),
+                   default="black-background", help="threshold parameter preset")
+    p.add_argument("--checkpoint", help="SAM2 checkpoint (.pt)")
+    p.add_argument("--model-config", default="configs/sam2.1/sam2.1_hiera_t.yaml")
+    p.add_argument("--prompts", help="SAM2 prompt file (YAML)")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--out", required=True, help="masks.h5 (coverage CSV/PNG written beside it)")
+    p.set_defaults(func=_segment)
+
+    p = sub.add_parser("views", help="masked, cropped views with exactly adjusted cameras")
+    p.add_argument("frames")
+    p.add_argument("masks")
+    p.add_argument("calibration")
+    p.add_argument("--size-px", type=int, default=1200, help="crop side in calibration pixels")
+    p.add_argument("--resize-px", type=int)
+    p.add_argument("--no-undistort", action="store_true")
+    p.add_argument("--out", required=True, help="views.h5")
+    p.set_defaults(func=_views)
 
     p = sub.add_parser("inspect", help="print an artifact's format, params and datasets")
     p.add_argument("artifact")

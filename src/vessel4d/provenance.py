@@ -15,30 +15,45 @@ from functools import lru_cache
 
 _IO = ("vessel4d.io.artifact", "vessel4d.io.formats", "vessel4d.errors", "vessel4d.runner")
 
-#: The vessel4d modules whose source determines each stage's output.
+_STAGES = "vessel4d.stages"
+
+#: The vessel4d modules whose source determines each stage's output (besides the
+#: shared I/O modules).
 STAGE_MODULES: dict[str, tuple[str, ...]] = {
-    "example": ("vessel4d.examples",),
-    "synthesize": ("vessel4d.synthetic.phantom", "vessel4d.synthetic.deform",
+    "example": (_STAGES, "vessel4d.examples"),
+    "synthesize": (_STAGES, "vessel4d.synthetic.phantom", "vessel4d.synthetic.deform",
                    "vessel4d.synthetic.cameras", "vessel4d.synthetic.render",
                    "vessel4d.synthetic.generate", "vessel4d.synthetic.figures",
                    "vessel4d.figures", "vessel4d.validation.agreement",
                    "vessel4d.io.recording"),
-    "import": ("vessel4d.io.importers",),
-    "cluster": ("vessel4d.graph.filtering", "vessel4d.graph.clustering"),
-    "graph": ("vessel4d.graph.tracking", "vessel4d.graph.delaunay"),
-    "curate": ("vessel4d.graph.curation", "vessel4d.io.regions"),
-    "track": ("vessel4d.graph.tracking", "vessel4d.graph.coherence", "vessel4d.geometry"),
-    "metrics": ("vessel4d.metrics", "vessel4d.geometry", "vessel4d.io.regions"),
-    "oracle": ("vessel4d.synthetic.oracle", "vessel4d.synthetic.phantom"),
-    "validate": ("vessel4d.validation.trial", "vessel4d.validation.geometry",
+    "import": (_STAGES, "vessel4d.io.importers"),
+    "cluster": (_STAGES, "vessel4d.graph.filtering", "vessel4d.graph.clustering"),
+    "graph": (_STAGES, "vessel4d.graph.tracking", "vessel4d.graph.delaunay"),
+    "curate": (_STAGES, "vessel4d.graph.curation", "vessel4d.io.regions"),
+    "track": (_STAGES, "vessel4d.graph.tracking", "vessel4d.graph.coherence",
+              "vessel4d.geometry"),
+    "metrics": (_STAGES, "vessel4d.metrics", "vessel4d.geometry", "vessel4d.io.regions"),
+    "oracle": (_STAGES, "vessel4d.synthetic.oracle", "vessel4d.synthetic.phantom"),
+    "validate": (_STAGES, "vessel4d.validation.trial", "vessel4d.validation.geometry",
                  "vessel4d.metrics", "vessel4d.geometry", "vessel4d.io.regions"),
-    "tables": ("vessel4d.tables", "vessel4d.validation.agreement"),
-    "figures": ("vessel4d.figures", "vessel4d.tables", "vessel4d.metrics",
+    "tables": (_STAGES, "vessel4d.tables", "vessel4d.validation.agreement"),
+    "figures": (_STAGES, "vessel4d.figures", "vessel4d.tables", "vessel4d.metrics",
                 "vessel4d.validation.agreement"),
-    "videos": ("vessel4d.videos", "vessel4d.figures", "vessel4d.validation.agreement"),
-    "study": (),
+    "videos": (_STAGES, "vessel4d.videos", "vessel4d.figures",
+               "vessel4d.validation.agreement"),
+    "study": (_STAGES,),
+    "ingest": ("vessel4d.ingest.sync", "vessel4d.ingest.select", "vessel4d.ingest.sources",
+               "vessel4d.ingest.stage", "vessel4d.io.video", "vessel4d.io.recording"),
+    "segment": ("vessel4d.segment.threshold", "vessel4d.segment.coverage",
+                "vessel4d.segment.stage", "vessel4d.segment.sam2", "vessel4d.io.prompts",
+                "vessel4d.figures"),
+    "calibrate": ("vessel4d.calibrate.board", "vessel4d.calibrate.detect",
+                  "vessel4d.calibrate.order", "vessel4d.calibrate.solve",
+                  "vessel4d.calibrate.report", "vessel4d.calibrate.stage", "vessel4d.io.stills",
+                  "vessel4d.figures"),
+    "views": ("vessel4d.views",),
+    "validate_front": ("vessel4d.front_validation", "vessel4d.validation.front"),
 }
-
 
 @lru_cache(maxsize=None)
 def _module_source(name: str) -> bytes:
@@ -52,9 +67,9 @@ def _module_source(name: str) -> bytes:
 def stage_digest(stage: str) -> str:
     """SHA-256 (hex, first 16 chars) over the sources a stage depends on.
 
-    The shared I/O modules and :mod:`vessel4d.stages` are part of every digest.
+    The shared I/O modules are part of every digest.
     """
-    modules = sorted(set(STAGE_MODULES[stage]) | set(_IO) | {"vessel4d.stages"})
+    modules = sorted(set(STAGE_MODULES[stage]) | set(_IO))
     digest = hashlib.sha256()
     for name in modules:
         digest.update(name.encode() + b"\0" + _module_source(name) + b"\0")

@@ -6,6 +6,75 @@ properties:
   trials:
     type: string
     description: path of the tab-separated trial sheet
+  sessions:
+    type: string
+    description: path of the tab-separated rig-session sheet
+  ingest:
+    type: object
+    additionalProperties: false
+    properties:
+      grid:
+        type: array
+        items: {type: integer, minimum: 1}
+        minItems: 2
+        maxItems: 2
+      tile_px: {type: [integer, "null"], minimum: 1}
+      stride: {type: [integer, "null"], minimum: 1}
+      target_frames: {type: [integer, "null"], minimum: 1}
+      target_total_frames: {type: [integer, "null"], minimum: 1}
+      sync: {type: boolean}
+      sync_window_s: {type: [number, "null"], exclusiveMinimum: 0}
+      reference_camera: {type: [string, "null"]}
+    required: [grid, tile_px, stride, target_frames, target_total_frames, sync,
+               sync_window_s, reference_camera]
+  calibration:
+    type: object
+    additionalProperties: false
+    properties:
+      inner_corners:
+        type: array
+        items: {type: integer, minimum: 2}
+        minItems: 2
+        maxItems: 2
+      square_mm: {type: number, exclusiveMinimum: 0}
+      first_square: {enum: [black, white]}
+      board_type: {enum: [chessboard, charuco]}
+      aruco_dictionary: {type: string}
+      aruco_marker_mm: {type: [number, "null"], exclusiveMinimum: 0}
+      marker_corner: {enum: [first, x_end, y_end, last]}
+      fix_aspect_ratio: {type: boolean}
+      video_stride: {type: integer, minimum: 1}
+      intrinsics: {enum: [auto, shared, per-camera]}
+      distortion: {enum: [none, radial1, radial2, plain5, rational8]}
+      refine: {type: boolean}
+    required: [inner_corners, square_mm, first_square, board_type, aruco_dictionary,
+               aruco_marker_mm, marker_corner, fix_aspect_ratio, video_stride, intrinsics,
+               distortion, refine]
+  segmentation:
+    type: object
+    additionalProperties: false
+    properties:
+      backend: {enum: [threshold, sam2]}
+      flicker_threshold: {type: number, exclusiveMinimum: 0}
+      threshold_preset: {enum: [auto, black-background, uv-benchtop]}
+      threshold: {type: [object, "null"]}
+      sam2:
+        type: object
+        additionalProperties: false
+        properties:
+          checkpoint: {type: [string, "null"]}
+          model_config: {type: string}
+          device: {type: string}
+        required: [checkpoint, model_config, device]
+    required: [backend, flicker_threshold, threshold_preset, threshold, sam2]
+  views:
+    type: object
+    additionalProperties: false
+    properties:
+      size_px: {type: integer, minimum: 8}
+      resize_px: {type: [integer, "null"], minimum: 8}
+      undistort: {type: boolean}
+    required: [size_px, resize_px, undistort]
   filter:
     type: object
     additionalProperties: false
@@ -69,6 +138,12 @@ properties:
       supersample: {type: integer, minimum: 1, maximum: 8}
       voxel_mm: {type: number, exclusiveMinimum: 0}
       roi_radius_mm: {type: number, exclusiveMinimum: 0}
+      lead_in_frames: {type: integer, minimum: 0}
+      sync_offsets_frames:
+        type: [array, "null"]
+        items: {type: integer, minimum: 0}
+      calibration_scale: {type: [number, "null"], exclusiveMinimum: 0, maximum: 1}
+      board_marker: {type: [string, "null"]}
     required: [n_frames, scale, seed, rig, layout, variant, bead_radius_mm, bead_spacing_mm,
                n_surface_samples, supersample, voxel_mm, roi_radius_mm]
   oracle:
@@ -92,4 +167,4 @@ properties:
       n_frames: {type: integer, minimum: 2}
       seed: {type: integer, minimum: 0}
     required: [n_frames, seed]
-required: [trials, filter, cluster, graph, coherence, stress, metrics, synthetic, oracle, validation, example]
+required: [trials, sessions, ingest, calibration, segmentation, views, filter, cluster, graph, coherence, stress, metrics, synthetic, oracle, validation, example]

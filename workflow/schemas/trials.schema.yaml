@@ -14,10 +14,12 @@ properties:
     type: string
     description: reconstruction export (file or folder, as source_format requires)
   source_format:
-    enum: [trajectories-h5, ply-4dgs, npy-xyzrgb, synthetic, oracle]
+    enum: [trajectories-h5, ply-4dgs, npy-xyzrgb, synthetic, oracle, recording]
     description: >-
       format of source; synthetic generates the trial (no source); oracle samples the
-      diagnostic source on the synthetic trial named in source
+      diagnostic source on the synthetic trial named in source; recording is a rig
+      recording (a folder with recording.yaml, a composite video, or a folder of one
+      video or image folder per camera) that goes through ingest, segmentation and views
   mm_per_unit:
     type: number
     exclusiveMinimum: 0
@@ -36,6 +38,25 @@ properties:
   curation:
     type: string
     description: optional position-keyed curation file (resources/curation/*.yaml)
+  session:
+    type: string
+    description: >-
+      rig session (config/sessions.tsv) whose calibration the trial uses; required for
+      recordings, and makes a synthetic trial go through ingest, segmentation and views
+  start_s:
+    type: number
+    minimum: 0
+    description: trim start in seconds of the reference camera's clock (recordings)
+  end_s:
+    type: number
+    exclusiveMinimum: 0
+    description: trim end in seconds of the reference camera's clock (recordings)
+  segmentation:
+    enum: [threshold, sam2]
+    description: segmentation backend of this trial; empty = config segmentation.backend
+  prompts:
+    type: string
+    description: SAM2 prompt file of this trial (docs/sam2.md)
 required: [trial, condition, source_format]
 allOf:
   - if:
@@ -53,6 +74,11 @@ allOf:
         source_format: {const: oracle}
     then:
       required: [source]
+  - if:
+      properties:
+        source_format: {const: recording}
+    then:
+      required: [source, session]
   - if:
       properties:
         source_format: {const: synthetic}

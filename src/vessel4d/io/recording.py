@@ -202,3 +202,60 @@ def write_images(folder, images: dict[str, np.ndarray], *, metadata: dict | None
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return folder
+
+
+def read_recording_metadata(root) -> dict:
+    """Read and check ``recording.yaml`` of a recording folder.
+
+    Parameters
+    ----------
+    root : path-like
+        Recording folder.
+
+    Returns
+    -------
+    dict
+        The metadata, with ``layout``, ``fps`` (float), ``cameras`` (list of str),
+        ``view_size_px`` ([w, h]) checked, and for a composite ``composite.grid``
+        and ``composite.file``.
+
+    Raises
+    ------
+    InputError
+        Missing file, not a vessel4d recording, or a field of the wrong kind.
+    """
+    from vessel4d.errors import InputError
+
+    path = Path(root) / METADATA_FILE
+    if not path.is_file():
+        raise InputError(f"{path}: file not found (a recording folder holds {METADATA_FILE})")
+    try:
+        meta = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except yaml.YAMLError as exc:
+        raise InputError(f"{path}: not valid YAML ({exc})") from None
+    if not isinstance(meta, dict) or meta.get("format") != "vessel4d-recording":
+        raise InputError(f"{path}: field 'format' must be 'vessel4d-recording'")
+    if meta.get("layout") not in LAYOUTS:
+        raise InputError(f"{path}: field 'layout' is {meta.get('layout')!r}, expected one of "
+                         f"{LAYOUTS}")
+    fps = meta.get("fps")
+    if not isinstance(fps, (int, float)) or isinstance(fps, bool) or not fps > 0:
+        raise InputError(f"{path}: field 'fps' is {fps!r}, expected a positive number (Hz)")
+    meta["fps"] = float(fps)
+    names = meta.get("cameras")
+    if (not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names)
+            or len(set(names)) != len(names)):
+        raise InputError(f"{path}: field 'cameras' must be a non-empty list of distinct names")
+    size = meta.get("view_size_px")
+    if not (isinstance(size, list) and len(size) == 2 and all(isinstance(v, int) for v in size)):
+        raise InputError(f"{path}: field 'view_size_px' is {size!r}, expected [width, height]")
+    if meta["layout"] == "composite":
+        comp = meta.get("composite")
+        grid = comp.get("grid") if isinstance(comp, dict) else None
+        if not (isinstance(grid, list) and len(grid) == 2 and all(isinstance(v, int) for v in grid)
+                and grid[0] * grid[1] >= len(names)):
+            raise InputError(f"{path}: field 'composite.grid' is {grid!r}, expected [rows, cols] "
+                             f"with room for {len(names)} cameras")
+        if not isinstance(comp.get("file"), str):
+            raise InputError(f"{path}: field 'composite.file' must name the video file")
+    return meta

@@ -9,7 +9,10 @@ seed; nothing is downloaded.
 Layout of ``out_dir``::
 
     recording/            recording.yaml + per-camera PNG folders or composite.mkv
-    calibration/          <camera>.png chessboard views + metadata.yaml (board spec)
+                          (optionally with a planted light-toggle lead-in and
+                          per-camera lags: ``lead_in_frames``, ``sync_offsets_frames``)
+    calibration/          <camera>.png chessboard views (full resolution by default,
+                          with the orientation marker) + metadata.yaml (board spec)
     rois.yaml             R1..R5 spheres (ROI file format of the analysis)
     gt.h5                 synthetic-gt artifact
     preview_views.png     the nine views of the last frame
@@ -35,6 +38,13 @@ from vessel4d.synthetic import deform, phantom, render
 
 log = logging.getLogger("vessel4d")
 
+
+#: Orientation-dot colours of the calibration board (float RGB in [0, 1]).
+MARKER_COLORS = {"blue": (0.15, 0.35, 1.0)}
+
+#: Brightness of a light-off frame relative to the lit scene (room light off, a
+#: little stray light left).
+LIGHT_OFF_FRACTION = 0.03
 
 BEAD_PALETTE = np.array([[0.95, 0.16, 0.12], [0.88, 0.30, 0.12], [0.92, 0.12, 0.32],
                          [0.75, 0.10, 0.10], [1.00, 0.42, 0.25]])
@@ -75,6 +85,19 @@ class SynthesisConfig:
     board_squares : tuple of int
         Chessboard squares (8 x 6 = 7 x 5 inner corners).
     square_mm : float
+    lead_in_frames : int
+        Frames L of rest scene recorded before ground-truth frame 0, with the light
+        off for the first half and switched on at ``tau = -(L // 2)`` (the planted
+        sync event). 0: no lead-in.
+    sync_offsets_frames : tuple of int or None
+        Per-camera lag d_c >= 0 in frames: camera c's recording frame i shows true
+        frame ``tau = i - L - d_c``. None: all zero.
+    calibration_scale : float or None
+        Resolution scale of the chessboard calibration renders (1.0: full-res 1360 px,
+        like a real rig's calibration stills); None: the same as ``scale``.
+    board_marker : str or None
+        Colour name (see :data:`MARKER_COLORS`) of the orientation dot rendered next
+        to the board's first outer corner; None: no marker.
     """
 
     condition: str = "pull"
@@ -94,6 +117,10 @@ class SynthesisConfig:
     roi_radius_mm: float = 3.0
     board_squares: tuple[int, int] = (8, 6)
     square_mm: float = 7.74375
+    lead_in_frames: int = 0
+    sync_offsets_frames: tuple[int, ...] | None = None
+    calibration_scale: float | None = 1.0
+    board_marker: str | None = "blue"
 
     def resolved(self) -> "SynthesisConfig":
         """Copy with ``magnitude_mm`` and ``variant`` filled in and values checked."""
@@ -108,9 +135,25 @@ class SynthesisConfig:
         variant = self.variant or ("benchtop" if self.condition.startswith("bench") else "clean")
         if variant not in ("clean", "benchtop"):
             raise ValueError(f"variant must be 'clean' or 'benchtop', got {variant!r}")
+        if int(self.lead_in_frames) != self.lead_in_frames or self.lead_in_frames < 0:
+            raise ValueError(f"lead_in_frames must be an integer >= 0, got {self.lead_in_frames}")
+        n_cameras = len(cams.RIG_PRESETS[self.rig]().names)
+        offsets = self.sync_offsets_frames
+        if offsets is not None:
+            offsets = tuple(int(d) for d in offsets)
+            if len(offsets) != n_cameras or min(offsets) < 0 or \
+                    any(int(d) != d for d in self.sync_offsets_frames):
+                raise ValueError(f"sync_offsets_frames must be {n_cameras} integers >= 0 (one "
+                                 f"per camera), got {self.sync_offsets_frames}")
+        if self.calibration_scale is not None and not self.calibration_scale > 0:
+            raise ValueError(f"calibration_scale must be > 0 or None, got {self.calibration_scale}")
+        if self.board_marker is not None and self.board_marker not in MARKER_COLORS:
+            raise ValueError(f"board_marker must be one of {sorted(MARKER_COLORS)} or None, "
+                             f"got {self.board_marker!r}")
         values = asdict(self)
         values.update(magnitude_mm=magnitude, variant=variant,
-                      board_squares=tuple(self.board_squares))
+                      board_squares=tuple(self.board_squares),
+                      lead_in_frames=int(self.lead_in_frames), sync_offsets_frames=offsets)
         return SynthesisConfig(**values)
 
 
@@ -198,36 +241,83 @@ def synthesize(out_dir, config: SynthesisConfig = SynthesisConfig(), *, progress
 
     vertices = np.empty((cfg.n_frames, len(rest), 3))
     coverage = np.zeros((n_cameras, cfg.n_frames, height, width), dtype=np.uint8)
-    frames_iter = tqdm(range(cfg.n_frames), desc=f"synthesize {cfg.condition}",
-                       disable=not progress, unit="frame")
+    noise_std = 4.0 if benchtop else 0.0
+
+    def render_frame(t):
+        vertices[t] = rest + deformation.displacement(rest, fractions[t])
+        views = np.empty((n_cameras, height, width, 3), dtype=np.uint8)
+        for c in range(n_cameras):
+            result = render.render_mesh(
+                rig, c, vertices[t], faces, shade_fn=shade, supersample=cfg.supersample,
+                background=background, extra_meshes=struts, illumination=illumination,
+                noise_std=noise_std, rng=np.random.default_rng([cfg.seed, c, t]))
+            views[c] = result.image
+            coverage[c, t] = np.rint(result.coverage * 255)
+        return views
+
+    lead_in = cfg.lead_in_frames
+    lags = np.asarray(cfg.sync_offsets_frames or (0,) * n_cameras, dtype=np.int64)
+    light_on_tau = -(lead_in // 2)
+    n_recorded = lead_in + cfg.n_frames + int(lags.max())
     recording_meta = {"synthetic": True, "variant": cfg.variant, "condition": cfg.condition,
                       "magnitude_mm": cfg.magnitude_mm}
-    last_views = None
-    with RecordingWriter(out / "recording", rig.names, fps=cfg.fps, layout=cfg.layout,
-                         extra=recording_meta) as recording:
-        for t in frames_iter:
-            vertices[t] = rest + deformation.displacement(rest, fractions[t])
+    if lead_in or lags.any():
+        # Only with a planted event, so that a plain trial's recording is unchanged.
+        recording_meta["synthetic_sync"] = {
+            "lead_in_frames": lead_in, "offsets_frames": lags.tolist(),
+            "light_on_tau": light_on_tau,
+            "light_on_recording_frame": (lead_in + light_on_tau + lags).tolist(),
+            "gt_frame0_recording_frame": (lead_in + lags).tolist()}
+    frames_bar = tqdm(total=cfg.n_frames, desc=f"synthesize {cfg.condition}",
+                      disable=not progress, unit="frame")
+    # GT renders keyed by true frame tau; a camera lagging d frames needs a render d
+    # recording frames after the first camera, so at most max(d) + 1 are held (plus the
+    # frame-0 render, kept for the lead-in).
+    cache: dict[int, np.ndarray] = {}
+    next_t = 0
+    with frames_bar, RecordingWriter(out / "recording", rig.names, fps=cfg.fps,
+                                     layout=cfg.layout, extra=recording_meta) as recording:
+        for i in range(n_recorded):
+            taus = i - lead_in - lags
+            while next_t <= min(max(int(taus.max()), 0), cfg.n_frames - 1):
+                cache[next_t] = render_frame(next_t)
+                if next_t == 0:
+                    rest_views = cache[0]
+                next_t += 1
+                frames_bar.update()
             views = np.empty((n_cameras, height, width, 3), dtype=np.uint8)
-            for c in range(n_cameras):
-                result = render.render_mesh(
-                    rig, c, vertices[t], faces, shade_fn=shade, supersample=cfg.supersample,
-                    background=background, extra_meshes=struts, illumination=illumination,
-                    noise_std=4.0 if benchtop else 0.0,
-                    rng=np.random.default_rng([cfg.seed, c, t]))
-                views[c] = result.image
-                coverage[c, t] = np.rint(result.coverage * 255)
+            for c, tau in enumerate(taus):
+                if tau >= 0:
+                    views[c] = cache[min(int(tau), cfg.n_frames - 1)][c]
+                elif tau >= light_on_tau:
+                    views[c] = rest_views[c]       # lead-in, light on: the rest scene
+                else:
+                    views[c] = _light_off(rest_views[c], noise_std,
+                                          np.random.default_rng([cfg.seed, c, i, 1]))
             recording.add_frame(views)
-            last_views = views
+            for key in [k for k in cache if k < min(int(taus.min()) + 1, cfg.n_frames - 1)]:
+                del cache[key]
+    last_views = cache[cfg.n_frames - 1]
 
+    cal_scale = cfg.scale if cfg.calibration_scale is None else cfg.calibration_scale
+    cal_rig = cams.RIG_PRESETS[cfg.rig](scale=cal_scale)
+    marker = board_marker_geometry(cfg.board_marker, squares=cfg.board_squares,
+                                   square_mm=cfg.square_mm)
+    board_meta = {"squares": list(cfg.board_squares),
+                  "inner_corners": [cfg.board_squares[0] - 1, cfg.board_squares[1] - 1],
+                  "square_mm": cfg.square_mm, "origin": "board centre"}
+    if marker is not None:
+        board_meta["marker"] = {"color": cfg.board_marker, "rgb": list(marker[0]),
+                                "centre_mm": list(marker[1]), "radius_mm": marker[2],
+                                "corner": "first"}
     write_images(
         out / "calibration",
-        {name: render.render_chessboard(rig, c, squares=cfg.board_squares,
-                                        square_mm=cfg.square_mm)
-         for c, name in enumerate(rig.names)},
-        metadata={"board": {"squares": list(cfg.board_squares),
-                            "inner_corners": [cfg.board_squares[0] - 1, cfg.board_squares[1] - 1],
-                            "square_mm": cfg.square_mm, "origin": "board centre"},
-                  "synthetic": True, "cameras": list(rig.names)},
+        {name: render.render_chessboard(cal_rig, c, squares=cfg.board_squares,
+                                        square_mm=cfg.square_mm, marker=marker)
+         for c, name in enumerate(cal_rig.names)},
+        metadata={"board": board_meta, "synthetic": True, "cameras": list(cal_rig.names),
+                  "scale": float(cal_scale),
+                  "image_size_px": [int(v) for v in cal_rig.image_size[0]]},
     )
 
     rois = phantom.roi_definitions(ph, radius_mm=cfg.roi_radius_mm)
@@ -277,6 +367,28 @@ def synthesize(out_dir, config: SynthesisConfig = SynthesisConfig(), *, progress
     log.info("synthetic %s trial written to %s: %d cameras x %d frames, %d vertices, %d beads",
              cfg.condition, out, n_cameras, cfg.n_frames, len(rest), len(beads_rest))
     return out
+
+
+def board_marker_geometry(color: str | None, *, squares=(8, 6), square_mm: float = 7.74375):
+    """Orientation dot of the calibration board: ``(rgb, (x, y) mm, radius mm)`` or None.
+
+    The dot sits diagonally outside the board's *first* outer corner (most negative x
+    and y, next to the black square (0, 0)): centre 4 mm beyond both edges of the
+    squared area, radius 3 mm; (-34.975, -27.23125) mm for the 8 x 6 board of
+    7.74375 mm squares. The calibration stage detects it with this definition.
+    """
+    if color is None:
+        return None
+    half_x, half_y = 0.5 * squares[0] * square_mm, 0.5 * squares[1] * square_mm
+    return (tuple(float(v) for v in MARKER_COLORS[color]), (-half_x - 4.0, -half_y - 4.0), 3.0)
+
+
+def _light_off(image: np.ndarray, noise_std: float, rng: np.random.Generator) -> np.ndarray:
+    """The lit view darkened to :data:`LIGHT_OFF_FRACTION`, plus fresh sensor noise."""
+    dark = image.astype(np.float64) * LIGHT_OFF_FRACTION
+    if noise_std > 0:
+        dark += rng.normal(0.0, noise_std, dark.shape)
+    return np.clip(np.rint(dark), 0, 255).astype(np.uint8)
 
 
 def _describe(deformation) -> dict:

@@ -1,0 +1,284 @@
+"""Chessboard corner detection with fallbacks and sub-pixel refinement.
+
+The detector tries, in order, until one succeeds (each for both pattern
+orientations, ``(nx, ny)`` then ``(ny, nx)``):
+
+1. ``cv2.findChessboardCornersSB`` with ``CALIB_CB_NORMALIZE_IMAGE`` (fast, robust
+   to blur and uneven light);
+2. the same with ``CALIB_CB_EXHAUSTIVE`` (slower, finds boards near the image edge
+   and strongly foreshortened ones);
+3. the same with ``CALIB_CB_ACCURACY`` added (slower still; its corners survive very
+   oblique views where the plain exhaustive search returns corners pixels off);
+4. the exhaustive search on a CLAHE-equalised image (locally uneven lighting, dim
+   translucent boards seen from below);
+5. the classic ``cv2.findChessboardCorners`` with ``CALIB_CB_ADAPTIVE_THRESH |
+   CALIB_CB_NORMALIZE_IMAGE``.
+
+Every found grid is checked for planarity: a board is a plane, so its corners obey
+one homography (up to lens distortion). A grid whose largest residual from the
+least-squares homography exceeds 10 % of its median corner spacing is rejected and
+the next detector tried (on a 20-degree-tilted board seen at grazing angle the
+exhaustive SB search returned corners 6 px off, spacing 25 px); if every detector's
+grid fails, the most planar one is returned with a warning.
+
+Why ``cornerSubPix`` after the SB detector, although SB corners are already
+sub-pixel: on anti-aliased renders of the paper's rig the SB corners are off the
+true corners by 0.15 px RMS (0.10 px with ``CALIB_CB_ACCURACY``, at 5x the time);
+the gradient-orthogonality refinement of ``cornerSubPix`` with a window of about a
+quarter of the corner spacing brings this to 0.02-0.03 px (measured against the
+analytic corners; see ``docs/calibration.md``). The refinement is applied to the
+output of every detector, so that all cameras get the same corner estimator.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+__all__ = ["Detection", "detect_charuco", "detect_corners", "planarity_residual", "subpixel_window"]
+
+# cornerSubPix stops after this many iterations or when a corner moves < eps px.
+_SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 100, 1e-4)
+# The refinement window (half size) as a fraction of the smallest corner spacing:
+# it must stay well inside the four squares around a corner.
+_WINDOW_FRACTION = 0.25
+_WINDOW_MIN, _WINDOW_MAX = 2, 15
+# ChArUco: the markers' edges start 0.125 of a square from each corner.
+_CHARUCO_WINDOW_FRACTION = 0.1
+# Largest homography residual accepted, as a fraction of the median corner spacing.
+_MAX_PLANAR_RESIDUAL = 0.1
+
+log = logging.getLogger("vessel4d")
+
+
+@dataclass(frozen=True)
+class Detection:
+    """Corners of one chessboard view in detection order.
+
+    Attributes
+    ----------
+    grid : ndarray, shape (ny, nx, 2), float64
+        Corner pixel coordinates (u, v), pixel centres at integers. Adjacent
+        indices are adjacent board corners, but which board corner is ``[0, 0]``
+        is up to the detector (see :mod:`vessel4d.calibrate.order`).
+    method : str
+        The detector that succeeded (e.g. ``"sb"``, ``"sb-exhaustive"``,
+        ``"sb-clahe"``, ``"classic"``), with ``"+transposed"`` when the board was
+        found with the swapped pattern size.
+    subpix_window : int
+        Half window of the ``cornerSubPix`` refinement in px (0: not refined).
+    """
+
+    grid: np.ndarray
+    method: str
+    subpix_window: int
+
+    @property
+    def corners(self) -> np.ndarray:
+        """Row-major corners, shape (ny * nx, 2)."""
+        return self.grid.reshape(-1, 2)
+
+
+def _gray(image: np.ndarray) -> np.ndarray:
+    image = np.asarray(image)
+    if image.ndim == 2:
+        gray = image
+    elif image.ndim == 3 and image.shape[2] in (3, 4):
+        gray = cv2.cvtColor(np.ascontiguousarray(image[..., :3]), cv2.COLOR_RGB2GRAY)
+    else:
+        raise ValueError(f"image must be (H, W) or (H, W, 3), got shape {image.shape}")
+    if gray.dtype != np.uint8:
+        raise ValueError(f"image must be uint8, got {gray.dtype}")
+    return np.ascontiguousarray(gray)
+
+
+def _detectors():
+    sb = cv2.CALIB_CB_NORMALIZE_IMAGE
+    classic = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+    clahe = cv2.createCLAHE(clipLimit=3.0, tileGridSize=(8, 8))
+    return (
+        ("sb", lambda g, p: cv2.findChessboardCornersSB(g, p, flags=sb)),
+        ("sb-exhaustive",
+         lambda g, p: cv2.findChessboardCornersSB(g, p, flags=sb | cv2.CALIB_CB_EXHAUSTIVE)),
+        ("sb-accurate",
+         lambda g, p: cv2.findChessboardCornersSB(
+             g, p, flags=sb | cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY)),
+        ("sb-clahe",
+         lambda g, p: cv2.findChessboardCornersSB(clahe.apply(g), p,
+                                                  flags=sb | cv2.CALIB_CB_EXHAUSTIVE)),
+        ("classic", lambda g, p: cv2.findChessboardCorners(g, p, flags=classic)),
+    )
+
+
+def subpixel_window(grid: np.ndarray, *, fraction: float = _WINDOW_FRACTION) -> int:
+    """Half window of the sub-pixel refinement for a detected grid.
+
+    Parameters
+    ----------
+    grid : ndarray, shape (ny, nx, 2)
+        Corner pixels.
+
+    Returns
+    -------
+    int
+        ``clip(round(fraction * s), 2, 15)`` px with ``s`` the smallest distance
+        between grid neighbours, so the window never reaches the next corner.
+    """
+    grid = np.asarray(grid, dtype=np.float64)
+    dx = np.linalg.norm(np.diff(grid, axis=1), axis=-1)
+    dy = np.linalg.norm(np.diff(grid, axis=0), axis=-1)
+    spacing = float(min(dx.min(), dy.min()))
+    return int(np.clip(round(fraction * spacing), _WINDOW_MIN, _WINDOW_MAX))
+
+
+def planarity_residual(grid: np.ndarray) -> float:
+    """Largest distance of a grid's corners from their best homography, in spacings.
+
+    Parameters
+    ----------
+    grid : ndarray, shape (ny, nx, 2)
+        Corner pixels.
+
+    Returns
+    -------
+    float
+        ``max |uv - H(i, j)| / median neighbour spacing`` with ``H`` the
+        least-squares homography from the grid indices to the pixels.
+    """
+    grid = np.asarray(grid, dtype=np.float64)
+    ny, nx = grid.shape[:2]
+    jj, ii = np.mgrid[0:ny, 0:nx]
+    idx = np.column_stack([ii.ravel(), jj.ravel()]).astype(np.float64)
+    uv = grid.reshape(-1, 2)
+    H, _ = cv2.findHomography(idx, uv, 0)
+    if H is None:
+        return float("inf")
+    h = np.column_stack([idx, np.ones(len(idx))]) @ H.T
+    residual = np.linalg.norm(h[:, :2] / h[:, 2:3] - uv, axis=1).max()
+    spacing = np.median(np.concatenate([
+        np.linalg.norm(np.diff(grid, axis=1), axis=-1).ravel(),
+        np.linalg.norm(np.diff(grid, axis=0), axis=-1).ravel()]))
+    return float(residual / spacing)
+
+
+def detect_corners(
+    image: np.ndarray,
+    inner_corners: tuple[int, int] = (7, 5),
+    *,
+    subpix: bool = True,
+    subpix_window: int | None = None,
+) -> Detection | None:
+    """Find the inner corners of a chessboard in one image.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W, 3) or (H, W), uint8
+        RGB (or gray) image.
+    inner_corners : (int, int)
+        Inner corners along the board's x and y (``(7, 5)`` for 8 x 6 squares).
+    subpix : bool
+        Refine every corner with ``cv2.cornerSubPix`` (see the module docstring).
+    subpix_window : int, optional
+        Half window of the refinement in px; default :func:`subpixel_window`.
+
+    Returns
+    -------
+    Detection or None
+        None when no detector finds the full grid.
+    """
+    gray = _gray(image)
+    nx, ny = (int(n) for n in inner_corners)
+    best: tuple[float, Detection] | None = None
+    for name, find in _detectors():
+        for pattern, transposed in (((nx, ny), False), ((ny, nx), True)):
+            found, corners = find(gray, pattern)
+            if not found or corners is None or len(corners) != nx * ny:
+                continue
+            # OpenCV returns pattern[1] rows of pattern[0] corners.
+            grid = corners.reshape(pattern[1], pattern[0], 2).astype(np.float64)
+            if transposed:
+                grid = grid.transpose(1, 0, 2)
+            window = 0
+            if subpix:
+                window = int(subpix_window) if subpix_window else subpixel_window(grid)
+                refined = cv2.cornerSubPix(
+                    gray, grid.reshape(-1, 1, 2).astype(np.float32), (window, window),
+                    (-1, -1), _SUBPIX_CRITERIA)
+                grid = refined.reshape(ny, nx, 2).astype(np.float64)
+            method = name + ("+transposed" if transposed else "")
+            detection = Detection(grid=np.ascontiguousarray(grid), method=method,
+                                  subpix_window=window)
+            residual = planarity_residual(grid)
+            if residual <= _MAX_PLANAR_RESIDUAL:
+                return detection
+            if best is None or residual < best[0]:
+                best = (residual, detection)
+            break  # the swapped pattern finds the same grid; try the next detector
+    if best is not None:
+        log.warning("chessboard corners found (%s) but off a plane by %.2f corner spacings "
+                    "(limit %.2f); using them anyway", best[1].method, best[0],
+                    _MAX_PLANAR_RESIDUAL)
+        return best[1]
+    return None
+
+
+def detect_charuco(
+    image: np.ndarray,
+    board,
+    *,
+    subpix: bool = True,
+    subpix_window: int | None = None,
+) -> Detection | None:
+    """Find all inner corners of a ChArUco board, in board order.
+
+    ``cv2.aruco.CharucoDetector`` identifies every corner by its id, so the grid
+    comes out in the board's own order (no ambiguity). A translucent board seen
+    from behind shows mirrored ArUco markers, which the detector does not accept;
+    the mirrored image is tried second and the corners mapped back. The
+    ``cornerSubPix`` window is 0.1 of the corner spacing (not 0.25): the ArUco
+    markers start 0.125 of a square from each corner and their edges would pull a
+    larger window off the saddle point (measured: 0.7-1.2 px errors with 0.25,
+    0.16-0.24 px with 0.1, on cv2's own board image warped into the paper rig).
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W, 3) or (H, W), uint8
+    board : vessel4d.calibrate.Board
+        With ``kind="charuco"``.
+    subpix, subpix_window
+        As in :func:`detect_corners`.
+
+    Returns
+    -------
+    Detection or None
+        ``grid`` in board order (corner id ``k`` = object point ``k``); None unless
+        every corner was found.
+    """
+    gray = _gray(image)
+    nx, ny = board.inner_corners
+    detector = cv2.aruco.CharucoDetector(board.charuco_board())
+    w = gray.shape[1]
+    for mirrored in (False, True):
+        view = cv2.flip(gray, 1) if mirrored else gray
+        corners, ids, _, _ = detector.detectBoard(view)
+        if ids is None or len(ids) != nx * ny:
+            continue
+        uv = np.empty((nx * ny, 2))
+        uv[ids.ravel()] = corners.reshape(-1, 2)
+        if mirrored:
+            uv[:, 0] = (w - 1) - uv[:, 0]
+        grid = uv.reshape(ny, nx, 2)
+        window = 0
+        if subpix:
+            window = (int(subpix_window) if subpix_window
+                      else subpixel_window(grid, fraction=_CHARUCO_WINDOW_FRACTION))
+            grid = cv2.cornerSubPix(gray, grid.reshape(-1, 1, 2).astype(np.float32),
+                                    (window, window), (-1, -1), _SUBPIX_CRITERIA)
+            grid = grid.reshape(ny, nx, 2).astype(np.float64)
+        return Detection(grid=np.ascontiguousarray(grid),
+                         method="charuco" + ("+mirrored" if mirrored else ""),
+                         subpix_window=window)
+    return None

@@ -1,0 +1,201 @@
+"""Threshold segmentation of one RGB image (synthetic renders, UV-lit footage).
+
+The vessel is found on a scalar *score* image ``s = w . rgb`` (a brightness or
+colour-contrast projection), taken relative to a background level ``b``. A pixel
+that a vessel edge covers to a fraction ``c`` has ``s - b ~ c L`` where ``L`` is
+the contrast of the vessel surface it sees; at the silhouette that surface is
+seen at a grazing angle and is the darkest part of the vessel. The mask boundary
+is therefore put at ``fraction`` (0.5) of a *rim level*: a low percentile of the
+contrast over confidently covered pixels (a seed region eroded by one pixel).
+That places the boundary near 50 % coverage, where a naive ``> 0`` threshold
+would include every anti-aliased fringe pixel. Morphological cleanup and the
+selection of the large connected components follow.
+
+Everything here is pure array code (numpy, OpenCV); no file is touched.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+from typing import Any, Mapping
+
+import cv2
+import numpy as np
+
+from vessel4d.errors import InputError
+
+__all__ = ["THRESHOLD_PRESETS", "ThresholdParams", "UV_BENCHTOP", "threshold_mask"]
+
+
+@dataclass(frozen=True)
+class ThresholdParams:
+    """Parameters of :func:`threshold_mask` (defaults: black-background renders).
+
+    Attributes
+    ----------
+    weights : tuple of 3 float
+        RGB weights of the score ``s = w . rgb`` (0..255 units). Default: mean
+        brightness, for a vessel brighter than a black (alpha) background.
+    background_level : float
+        Score of the background (0 for a black background).
+    blur_sigma_px : float
+        Gaussian smoothing of the score before thresholding (px; 0 = off). Use
+        about 0.7 px on noisy footage.
+    seed_contrast : float
+        Score above ``background_level`` that only vessel pixels reach; defines
+        the confident region whose contrast sets the rim level.
+    rim_percentile : float
+        Percentile (0..100) of the contrast over the confident region, eroded by
+        one pixel, taken as the contrast of the vessel at its silhouette.
+    fraction : float
+        Mask boundary at this fraction of the rim level (0.5: 50 % coverage).
+    open_radius_px, close_radius_px : int
+        Radii of the elliptical morphological opening (removes specks) and then
+        closing (fills pinholes); 0 = off.
+    min_component_fraction : float
+        Keep every 8-connected component whose area is at least this fraction of
+        the largest one (occluders can split the vessel into several pieces);
+        1.0 keeps only the largest.
+    """
+
+    weights: tuple[float, float, float] = (1 / 3, 1 / 3, 1 / 3)
+    background_level: float = 0.0
+    blur_sigma_px: float = 0.0
+    seed_contrast: float = 8.0
+    rim_percentile: float = 1.0
+    fraction: float = 0.5
+    open_radius_px: int = 0
+    close_radius_px: int = 0
+    min_component_fraction: float = 0.1
+
+    def __post_init__(self) -> None:
+        w = tuple(float(x) for x in np.asarray(self.weights, dtype=np.float64).ravel())
+        if len(w) != 3:
+            raise InputError(f"threshold parameter 'weights' must be 3 RGB weights, got {self.weights!r}")
+        object.__setattr__(self, "weights", w)
+        checks = {
+            "blur_sigma_px": self.blur_sigma_px >= 0,
+            "seed_contrast": self.seed_contrast > 0,
+            "rim_percentile": 0 <= self.rim_percentile <= 100,
+            "fraction": 0 < self.fraction <= 1,
+            "open_radius_px": int(self.open_radius_px) == self.open_radius_px >= 0,
+            "close_radius_px": int(self.close_radius_px) == self.close_radius_px >= 0,
+            "min_component_fraction": 0 < self.min_component_fraction <= 1,
+        }
+        expected = {
+            "blur_sigma_px": ">= 0", "seed_contrast": "> 0", "rim_percentile": "in [0, 100]",
+            "fraction": "in (0, 1]", "open_radius_px": "an integer >= 0",
+            "close_radius_px": "an integer >= 0", "min_component_fraction": "in (0, 1]",
+        }
+        for name, ok in checks.items():
+            if not ok:
+                raise InputError(f"threshold parameter {name!r} must be {expected[name]}, "
+                                 f"got {getattr(self, name)!r}")
+
+    @classmethod
+    def from_mapping(cls, values: "ThresholdParams | Mapping[str, Any] | None",
+                     source: str = "threshold parameters", *,
+                     base: "ThresholdParams | None" = None) -> "ThresholdParams":
+        """Build from a config mapping over ``base`` (default: the defaults).
+
+        Unknown keys -> :class:`InputError`.
+        """
+        base = cls() if base is None else base
+        if values is None:
+            return base
+        if isinstance(values, cls):
+            return values
+        if not isinstance(values, Mapping):
+            raise InputError(f"{source}: expected a mapping of threshold parameters, "
+                             f"got {type(values).__name__}")
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise InputError(f"{source}: unknown threshold parameters {unknown}; "
+                             f"expected some of {sorted(known)}")
+        return cls(**{**asdict(base), **dict(values)})
+
+    def as_dict(self) -> dict:
+        """Plain JSON-able dict of every parameter (recorded in ``masks.h5``)."""
+        values = asdict(self)
+        values["weights"] = list(self.weights)
+        return values
+
+
+#: Preset for UV-lit benchtop footage (and the synthetic ``benchtop`` variant): the
+#: dark silicone with red beads is warmer than the blue-purple background and the
+#: bluish struts, so the score is R - B; the background sits near -14 on it.
+UV_BENCHTOP = ThresholdParams(weights=(1.0, 0.0, -1.0), background_level=-14.0,
+                              blur_sigma_px=0.7, seed_contrast=8.0, rim_percentile=25.0)
+
+
+#: Named starting points of the threshold parameters (config ``threshold_preset``).
+THRESHOLD_PRESETS = {"black-background": ThresholdParams(), "uv-benchtop": UV_BENCHTOP}
+
+
+def _disk(radius: int) -> np.ndarray:
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+
+
+def threshold_mask(image: np.ndarray, *, weights=ThresholdParams.weights,
+                   background_level: float = ThresholdParams.background_level,
+                   blur_sigma_px: float = ThresholdParams.blur_sigma_px,
+                   seed_contrast: float = ThresholdParams.seed_contrast,
+                   rim_percentile: float = ThresholdParams.rim_percentile,
+                   fraction: float = ThresholdParams.fraction,
+                   open_radius_px: int = ThresholdParams.open_radius_px,
+                   close_radius_px: int = ThresholdParams.close_radius_px,
+                   min_component_fraction: float = ThresholdParams.min_component_fraction,
+                   ) -> np.ndarray:
+    """Vessel mask of one RGB image by a rim-relative score threshold.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W, 3), uint8
+        RGB image.
+    weights, background_level, blur_sigma_px, seed_contrast, rim_percentile, fraction, \
+open_radius_px, close_radius_px, min_component_fraction
+        See :class:`ThresholdParams` (same names and defaults).
+
+    Returns
+    -------
+    mask : ndarray, shape (H, W), bool
+        True on vessel pixels; all False when no pixel reaches ``seed_contrast``.
+    """
+    p = ThresholdParams(weights=weights, background_level=background_level,
+                        blur_sigma_px=blur_sigma_px, seed_contrast=seed_contrast,
+                        rim_percentile=rim_percentile, fraction=fraction,
+                        open_radius_px=open_radius_px, close_radius_px=close_radius_px,
+                        min_component_fraction=min_component_fraction)
+    img = np.asarray(image)
+    if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+        raise InputError(f"image must be (H, W, 3) uint8 RGB, got {img.shape} {img.dtype}")
+    score = img.astype(np.float32) @ np.asarray(p.weights, dtype=np.float32)
+    if p.blur_sigma_px > 0:
+        score = cv2.GaussianBlur(score, (0, 0), p.blur_sigma_px)
+    contrast = score - np.float32(p.background_level)
+    seed = contrast > p.seed_contrast
+    if not seed.any():
+        return np.zeros(img.shape[:2], dtype=bool)
+    # Eroding drops the seed's own fringe, whose partial coverage would bias the
+    # rim level low; a seed too thin to survive erosion is used as it is.
+    core = cv2.erode(seed.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    if not core.any():
+        core = seed
+    rim_level = float(np.percentile(contrast[core], p.rim_percentile))
+    mask = (contrast >= p.fraction * rim_level).astype(np.uint8)
+    if p.open_radius_px:
+        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, _disk(int(p.open_radius_px)))
+    if p.close_radius_px:
+        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, _disk(int(p.close_radius_px)))
+    return _large_components(mask, p.min_component_fraction)
+
+
+def _large_components(mask: np.ndarray, min_fraction: float) -> np.ndarray:
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    if n <= 1:
+        return mask.astype(bool)
+    areas = stats[1:, cv2.CC_STAT_AREA]
+    keep = np.zeros(n, dtype=bool)
+    keep[1:] = areas >= min_fraction * areas.max()
+    return keep[labels]
