@@ -86,9 +86,9 @@ segmentation:
   flicker_threshold: 0.25  # flag |coverage change| > this x the view's median coverage
   threshold_preset: auto   # black-background | uv-benchtop | auto (synthetic: by variant)
   threshold: {}            # overrides of the preset's parameters (docs/segmentation.md)
-  sam2:                    # docs/sam2.md; needs `pip install ".[sam2]"` and real weights
-    checkpoint: null       # local SAM 2.1 checkpoint (.pt); nothing is downloaded
-    model_config: configs/sam2.1/sam2.1_hiera_t.yaml
+  sam2:                    # docs/sam2.md: needs the sam2 extra (install line there) and real weights
+    checkpoint: null       # local SAM 2.1 checkpoint, paper: sam2.1_hiera_large.pt; nothing is downloaded
+    model_config: configs/sam2.1/sam2.1_hiera_l.yaml   # must match the checkpoint
     device: cpu
 
 # Reconstruction-ready views (docs/views.md): square crop around the board origin's

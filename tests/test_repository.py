@@ -38,6 +38,8 @@ def test_package_never_imports_snakemake_or_unpickles():
         assert not re.search(r"^\s*(import|from)\s+snakemake", text, re.M), path
         assert "allow_pickle=True" not in text, path
         assert "pickle.load" not in text, path
+        for call in re.findall(r"torch\.load\((.*?)\)", text, re.S):
+            assert "weights_only=True" in call, (path, call)
 
 
 def test_profile_raises_checksum_limit():

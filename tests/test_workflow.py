@@ -45,6 +45,40 @@ def test_default_study_runs_deterministically_and_reruns_nothing(tmp_path):
     dry = run_snakemake(first, "-n")
     assert dry.returncode == 0
     assert "Nothing to be done" in dry.stdout + dry.stderr
+    _check_front(first)
+
+
+def _check_front(wd):
+    """The front of the pipeline on the synthetic trial, and on the same recording as a
+    `recording` trial of the session (issue acceptance values)."""
+    from vessel4d.io import read_artifact
+
+    front = pd.read_csv(wd / "results" / "validation" / "synth_pull_3mm_front.csv")
+    assert len(front) == 9
+    assert (front["rms_px"] < 0.3).all()
+    assert (front[["fx_rel_error", "fy_rel_error"]] < 0.01).all().all()
+    assert (front["center_error_mm"] < 0.5).all()
+    assert (front["order_source"] == "marker").all()
+    assert (front["iou_min"] >= 0.95).all()
+    assert (front["points_near_mask_min"] >= 0.99).all()
+    frames = read_artifact(wd / "results" / "trials" / "synth_pull_3mm" / "frames.h5", "frames")
+    np.testing.assert_array_equal(frames["sync/offset_frames"], [0, 1, 0, 2, 0, 1, 0, 0, 1])
+    assert frames["images"].shape[:2] == (9, 20)
+
+    sheet = (wd / "config" / "trials.tsv").read_text()
+    header = sheet.splitlines()[0] + "\tstart_s\n"
+    row = ["rec", "pull", "results/synthetic/synth_pull_3mm/recording", "recording", "", "",
+           "", "", "", "synth_rig", "0.3"]
+    (wd / "config" / "rec_trials.tsv").write_text(header + "\t".join(row) + "\n")
+    result = run_snakemake(wd, "--config", "trials=config/rec_trials.tsv",
+                           "results/trials/rec/views.h5")
+    assert result.returncode == 0, result.stderr[-3000:]
+    rec = read_artifact(wd / "results" / "trials" / "rec" / "frames.h5", "frames")
+    np.testing.assert_array_equal(rec["images"], frames["images"])
+    views = read_artifact(wd / "results" / "trials" / "rec" / "views.h5", "views")
+    ours = read_artifact(wd / "results" / "trials" / "synth_pull_3mm" / "views.h5", "views")
+    np.testing.assert_array_equal(views["images"], ours["images"])
+    np.testing.assert_allclose(views["K"], ours["K"])
 
 
 def _sheet(wd, rows, header=HEADER):
@@ -85,6 +119,19 @@ def test_synthetic_row_with_unknown_condition(workflow_dir):
     row = ["s1", "stretch", "", "synthetic", 1.0, 20, "", ""]
     _fails(workflow_dir, _sheet(workflow_dir, [row]), "test_trials.tsv: invalid trial sheet",
            "'stretch' is not one of")
+
+
+def test_trial_with_unknown_session(workflow_dir):
+    header = HEADER.rstrip("\n") + "\tsession\n"
+    row = ["r1", "pull", "recording/", "recording", 1.0, 20, "", "", "nowhere"]
+    _fails(workflow_dir, _sheet(workflow_dir, [row], header), "test_trials.tsv",
+           "session(s) ['nowhere']", "sessions.tsv")
+
+
+def test_recording_needs_a_session(workflow_dir):
+    row = ["r1", "pull", "recording/", "recording", 1.0, 20, "", ""]
+    _fails(workflow_dir, _sheet(workflow_dir, [row]), "test_trials.tsv: invalid trial sheet",
+           "'session' is a required property")
 
 
 def test_oracle_must_name_a_synthetic_trial(workflow_dir):

@@ -241,7 +241,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", choices=("black-background", "uv-benchtop"),
                    default="black-background", help="threshold parameter preset")
     p.add_argument("--checkpoint", help="SAM2 checkpoint (.pt)")
-    p.add_argument("--model-config", default="configs/sam2.1/sam2.1_hiera_t.yaml")
+    p.add_argument("--model-config", default="configs/sam2.1/sam2.1_hiera_l.yaml",
+                   help="sam2 config matching the checkpoint (paper: Hiera-L)")
     p.add_argument("--prompts", help="SAM2 prompt file (YAML)")
     p.add_argument("--device", default="cpu")
     p.add_argument("--out", required=True, help="masks.h5 (coverage CSV/PNG written beside it)")

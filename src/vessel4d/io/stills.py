@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from vessel4d.errors import InputError
+from vessel4d.io.video import VideoStream, read_image
 
 __all__ = ["IMAGE_SUFFIXES", "VIDEO_SUFFIXES", "camera_sources", "read_rgb_image", "read_stills"]
 
@@ -20,21 +21,8 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
 VIDEO_SUFFIXES = (".mkv", ".mp4", ".avi", ".mov", ".webm")
 
 
-def _as_rgb(image: np.ndarray, where: str) -> np.ndarray:
-    image = np.asarray(image)
-    if image.dtype == np.uint16:
-        image = (image >> 8).astype(np.uint8)
-    if image.dtype != np.uint8:
-        raise InputError(f"{where}: expected an 8-bit image, got dtype {image.dtype}")
-    if image.ndim == 2:
-        image = np.repeat(image[:, :, None], 3, axis=2)
-    if image.ndim != 3 or image.shape[2] not in (3, 4):
-        raise InputError(f"{where}: expected an (H, W, 3) RGB image, got shape {image.shape}")
-    return np.ascontiguousarray(image[:, :, :3])
-
-
 def read_rgb_image(path: str | os.PathLike, *, camera: str = "?") -> np.ndarray:
-    """Read one image file as RGB.
+    """Read one image file as RGB (:func:`vessel4d.io.video.read_image`).
 
     Parameters
     ----------
@@ -47,13 +35,10 @@ def read_rgb_image(path: str | os.PathLike, *, camera: str = "?") -> np.ndarray:
     -------
     ndarray, shape (H, W, 3), uint8
     """
-    import imageio.v3 as iio
-
     try:
-        image = iio.imread(Path(path))
-    except Exception as exc:  # imageio raises many types for unreadable files
-        raise InputError(f"camera {camera}: cannot read image {path}: {exc}") from None
-    return _as_rgb(image, f"camera {camera}: {path}")
+        return read_image(path)
+    except InputError as exc:
+        raise InputError(f"camera {camera}: {exc}") from None
 
 
 def read_stills(
@@ -100,30 +85,17 @@ def read_stills(
 
 
 def _read_video(path: Path, *, camera: str, stride: int) -> list[tuple[str, np.ndarray]]:
-    import imageio.v3 as iio
-
     if int(stride) < 1:
         raise InputError(f"video_stride must be >= 1, got {stride}")
-    frames = []
     try:
-        for k, frame in enumerate(iio.imiter(path, plugin="pyav" if _has_pyav() else None)):
-            if k % int(stride) == 0:
-                frames.append((f"{path.name}#{k}", _as_rgb(frame, f"camera {camera}: {path}")))
-    except InputError:
-        raise
-    except Exception as exc:
-        raise InputError(f"camera {camera}: cannot read video {path}: {exc}") from None
+        frames = [(f"{path.name}#{k}", frame)
+                  for k, frame in enumerate(VideoStream(path).frames()) if k % int(stride) == 0]
+    except InputError as exc:
+        raise InputError(f"camera {camera}: {exc}") from None
     if not frames:
         raise InputError(f"camera {camera}: video {path} has no frames")
     return frames
 
-
-def _has_pyav() -> bool:
-    try:
-        import av  # noqa: F401
-    except ImportError:
-        return False
-    return True
 
 
 def _natural_key(name: str):

@@ -16,6 +16,7 @@ import os
 from collections.abc import Iterator
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from vessel4d.errors import InputError
@@ -41,8 +42,6 @@ class VideoStream:
     """
 
     def __init__(self, path: str | os.PathLike, *, fps: float | None = None):
-        import cv2
-
         self.path = Path(path)
         if not self.path.is_file():
             raise InputError(f"{self.path}: video file not found")
@@ -64,8 +63,6 @@ class VideoStream:
 
     def frames(self, limit: int | None = None) -> Iterator[np.ndarray]:
         """Yield the frames in order (the first ``limit`` only) as RGB uint8 (H, W, 3)."""
-        import cv2
-
         cap = cv2.VideoCapture(str(self.path))
         try:
             for _ in iter(int, 1) if limit is None else range(int(limit)):
@@ -78,8 +75,6 @@ class VideoStream:
 
     def count(self) -> int:
         """Number of decodable frames (counted by demuxing: container counts can be wrong)."""
-        import cv2
-
         cap = cv2.VideoCapture(str(self.path))
         n = 0
         try:
@@ -149,25 +144,30 @@ class ImageFolderStream:
 def read_image(path: str | os.PathLike) -> np.ndarray:
     """Read one image as RGB uint8 (H, W, 3) (grey is replicated, alpha dropped).
 
+    Decoded with OpenCV (which fails quietly on a bad file rather than trying every
+    plugin); 16-bit images are reduced to their 8 high bits.
+
     Raises
     ------
     InputError
-        Unreadable file or a bit depth other than 8.
+        Unreadable file or a bit depth other than 8 or 16.
     """
-    import imageio.v3 as iio
-
     path = Path(path)
-    try:
-        image = np.asarray(iio.imread(path))
-    except Exception as exc:  # imageio raises many types for a bad file
-        raise InputError(f"{path}: cannot read image ({exc})") from None
+    if not path.is_file():
+        raise InputError(f"{path}: image file not found")
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise InputError(f"{path}: cannot read image (not a PNG, JPEG, TIFF or BMP OpenCV "
+                         f"can decode)")
+    if image.dtype == np.uint16:
+        image = (image >> 8).astype(np.uint8)
     if image.dtype != np.uint8:
-        raise InputError(f"{path}: image dtype is {image.dtype}, expected 8-bit (uint8)")
+        raise InputError(f"{path}: image dtype is {image.dtype}, expected 8- or 16-bit")
     if image.ndim == 2:
         image = np.repeat(image[:, :, None], 3, axis=2)
     if image.ndim != 3 or image.shape[2] not in (3, 4):
         raise InputError(f"{path}: image shape {image.shape}, expected (H, W, 3) RGB")
-    return np.ascontiguousarray(image[:, :, :3])
+    return np.ascontiguousarray(image[:, :, 2::-1])
 
 
 def open_stream(path: str | os.PathLike, *, fps: float | None = None):

@@ -125,10 +125,13 @@ def segment_frames(frames, out, *, backend: str = "threshold",
                     else:
                         from vessel4d.segment.sam2 import sam2_video_masks
 
-                        masks = np.asarray(sam2_video_masks(
-                            images[v], view_prompts[view_names[v]], checkpoint=checkpoint,
-                            model_config=model_config, device=device, progress=progress),
-                            dtype=bool)
+                        try:
+                            masks = np.asarray(sam2_video_masks(
+                                images[v], view_prompts[view_names[v]], checkpoint=checkpoint,
+                                model_config=model_config, device=device, progress=progress),
+                                dtype=bool)
+                        except InputError as exc:
+                            raise InputError(f"{prompts}, camera {view_names[v]}: {exc}") from None
                         if masks.shape != (n_frames, height, width):
                             raise InputError(
                                 f"sam2 returned masks of shape {masks.shape} for view "
