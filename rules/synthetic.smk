@@ -40,6 +40,8 @@ rule synthesize:
             category="Synthetic phantom",
             subcategory="{trial}",
         ),
+    wildcard_constraints:
+        trial=names_regex(SYNTHETIC),
     params:
         options=synthetic_options,
         trial="{trial}",

@@ -53,3 +53,38 @@ def test_synthesize_writes_a_trial(tmp_path):
     assert gt.attrs["condition"] == "bench-cervical" and gt.attrs["magnitude_mm"] == 4.0
     assert gt.attrs["variant"] == "benchtop"
     assert (out / "recording" / "composite.mkv").is_file()
+
+
+def test_front_commands_from_renders_to_views(tmp_path):
+    """synthesize -> calibrate -> ingest -> segment -> views through the CLI."""
+    synth = tmp_path / "synth"
+    _cli("synthesize", "--condition", "pull", "--frames", "3", "--scale", "0.2",
+         "--lead-in-frames", "8", "--calibration-scale", "0.5", "--out", str(synth))
+    gt = read_artifact(synth / "gt.h5", "synthetic-gt")
+    calib = tmp_path / "calibration.h5"
+    _cli("calibrate", "--folder", str(synth / "calibration"), "--board", "7x5",
+         "--square-mm", "7.74375", "--marker", "blue", "--report-dir", str(tmp_path / "report"),
+         "--out", str(calib))
+    cameras = read_artifact(calib, "calibration")
+    assert list(cameras["order_source"]) == ["marker"] * 9
+    centres = -np.einsum("cji,cj->ci", cameras["R_cam_world"], cameras["t_cam_world"])
+    true = -np.einsum("cji,cj->ci", gt["cameras/R_cam_world"], gt["cameras/t_cam_world"])
+    assert np.abs(centres - true).max() < 1.0           # 680 px stills
+    for name in ("corners.png", "rig.png", "cameras.csv"):
+        assert (tmp_path / "report" / name).is_file()
+    frames = tmp_path / "frames.h5"
+    _cli("ingest", str(synth / "recording"), "--start-s", "0.4", "--out", str(frames))
+    assert read_artifact(frames, "frames")["images"].shape[:2] == (9, 3)
+    masks = tmp_path / "masks.h5"
+    _cli("segment", str(frames), "--out", str(masks))
+    assert (tmp_path / "masks_coverage.csv").is_file()
+    views = tmp_path / "views.h5"
+    # --size-px is in calibration pixels: 600 of the 680 px stills = 1200 of 1360 px.
+    _cli("views", str(frames), str(masks), str(calib), "--size-px", "600", "--resize-px", "120",
+         "--out", str(views))
+    art = read_artifact(views, "views")
+    assert art["images"].shape == (9, 3, 120, 120, 3)
+    # 240 of the 272 px frames resized to 120: f = 640 px * 120 / 240 = 320 px.
+    np.testing.assert_allclose(art["K"][:, 0, 0], 320.0, rtol=0.01)
+    bad = _cli("calibrate", "--images", "cam1", "--out", str(tmp_path / "x.h5"), check=False)
+    assert bad.returncode != 0 and "NAME=VALUE" in bad.stderr

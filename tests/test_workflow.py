@@ -69,9 +69,12 @@ def _check_front(wd):
     header = sheet.splitlines()[0] + "\tstart_s\n"
     row = ["rec", "pull", "results/synthetic/synth_pull_3mm/recording", "recording", "", "",
            "", "", "", "synth_rig", "0.3"]
-    (wd / "config" / "rec_trials.tsv").write_text(header + "\t".join(row) + "\n")
-    result = run_snakemake(wd, "--config", "trials=config/rec_trials.tsv",
-                           "results/trials/rec/views.h5")
+    synthetic = next(line for line in sheet.splitlines() if line.startswith("synth_pull_3mm\t"))
+    # The session's stills come from the synthetic trial, so it stays in the sheet.
+    (wd / "config" / "rec_trials.tsv").write_text(
+        header + synthetic + "\t\n" + "\t".join(row) + "\n")
+    result = run_snakemake(wd, "results/trials/rec/views.h5", "--config",
+                           "trials=config/rec_trials.tsv")
     assert result.returncode == 0, result.stderr[-3000:]
     rec = read_artifact(wd / "results" / "trials" / "rec" / "frames.h5", "frames")
     np.testing.assert_array_equal(rec["images"], frames["images"])
