@@ -1,0 +1,194 @@
+"""Configuration of a 4DGS reconstruction and its presets (``paper``, ``cpu-demo``).
+
+One frozen dataclass nests the settings of every part: the deformation field
+(:class:`~vessel4d.reconstruct.deformation.DeformationConfig`), densification
+(:class:`~vessel4d.reconstruct.strategy.DensifyConfig`) and the optimiser
+(:class:`~vessel4d.reconstruct.optim.OptimConfig`), all with the reference 4DGS
+defaults, plus the schedule, losses, initialisation and backend of the trainer. No
+torch import here, so configs can be built and validated anywhere.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+from vessel4d.errors import InputError
+
+
+@dataclass(frozen=True)
+class ReconstructionConfig:
+    """Everything a reconstruction run depends on (defaults: the ``paper`` preset).
+
+    Attributes
+    ----------
+    coarse_iterations, fine_iterations : int
+        Static stage on frame 0, then the dynamic stage (paper/reference: 3000, 20000).
+    views_per_iteration : int
+        Views of one (random) frame rendered per iteration; the loss is their mean
+        (reference D-NeRF: one camera per iteration).
+    image_px : int or None
+        Train on views resized to this side (exact K); None keeps ``views.h5``'s size.
+    frames : int or None
+        Train on at most this many evenly spaced frames (first and last included); the
+        export is still at every frame time. None: all frames.
+    init : {"visual-hull", "random"}
+        Initial centres: the visual hull of the frame-0 masks, or uniform in the box
+        the views see.
+    init_points : int
+        Initial Gaussians.
+    init_voxel_mm : float
+        Voxel of the visual-hull carving (mm).
+    bounds_padding_mm : float
+        Margin around the initial points of the deformation field's box (moving
+        Gaussians must stay inside it).
+    lambda_dssim : float
+        Weight of D-SSIM in the photometric loss (reference 4DGS: 0, L1 only).
+    lambda_mask : float
+        Weight of an L1 loss between rendered alpha and the mask (0: off).
+    backend : {"torch", "gsplat"}
+        Rasteriser (gsplat needs CUDA).
+    device : str
+        Torch device.
+    threads : int or None
+        torch intra-op threads on CPU (None: torch's default).
+    checkpoint_every : int
+        Iterations between checkpoints (and resume points).
+    seed : int
+        Seeds the initialisation, view/frame sampling and splits.
+    deformation, densify, optim
+        Nested settings of the parts.
+    """
+
+    coarse_iterations: int = 3000
+    fine_iterations: int = 20_000
+    views_per_iteration: int = 1
+    image_px: int | None = None
+    frames: int | None = None
+    init: str = "visual-hull"
+    init_points: int = 20_000
+    init_voxel_mm: float = 0.5
+    bounds_padding_mm: float = 5.0
+    lambda_dssim: float = 0.0
+    lambda_mask: float = 0.0
+    backend: str = "torch"
+    device: str = "cpu"
+    threads: int | None = None
+    checkpoint_every: int = 1000
+    seed: int = 0
+    deformation: Any = None
+    densify: Any = None
+    optim: Any = None
+
+    def __post_init__(self) -> None:
+        from vessel4d.reconstruct.deformation import DeformationConfig
+        from vessel4d.reconstruct.optim import OptimConfig
+        from vessel4d.reconstruct.strategy import DensifyConfig
+
+        for name, cls in (("deformation", DeformationConfig), ("densify", DensifyConfig),
+                          ("optim", OptimConfig)):
+            value = getattr(self, name)
+            if value is None:
+                object.__setattr__(self, name, cls())
+            elif isinstance(value, Mapping):
+                object.__setattr__(self, name, _build(cls, value, name))
+        checks = {
+            "coarse_iterations": self.coarse_iterations >= 0,
+            "fine_iterations": self.fine_iterations >= 0,
+            "views_per_iteration": self.views_per_iteration >= 1,
+            "init_points": self.init_points >= 1,
+            "checkpoint_every": self.checkpoint_every >= 1,
+            "lambda_dssim": 0.0 <= self.lambda_dssim <= 1.0,
+            "lambda_mask": self.lambda_mask >= 0.0,
+        }
+        bad = [name for name, ok in checks.items() if not ok]
+        if bad:
+            raise InputError(f"reconstruction config: invalid value(s) for {bad}: "
+                             f"{ {name: getattr(self, name) for name in bad} }")
+        if self.init not in ("visual-hull", "random"):
+            raise InputError(f"reconstruction config: init must be 'visual-hull' or 'random', "
+                             f"got {self.init!r}")
+        if self.backend not in ("torch", "gsplat"):
+            raise InputError(f"reconstruction config: backend must be 'torch' or 'gsplat', "
+                             f"got {self.backend!r}")
+        if self.image_px is not None and self.image_px < 8:
+            raise InputError(f"reconstruction config: image_px must be >= 8, got {self.image_px}")
+        if self.frames is not None and self.frames < 2:
+            raise InputError(f"reconstruction config: frames must be >= 2, got {self.frames}")
+
+    def as_dict(self) -> dict:
+        """Plain JSON-able dict of every setting (recorded in the artifact params)."""
+        return _jsonable(dataclasses.asdict(self))
+
+    def replace(self, overrides: Mapping[str, Any] | None) -> "ReconstructionConfig":
+        """Copy with ``overrides`` (nested mappings update the nested configs)."""
+        if not overrides:
+            return self
+        known = {f.name for f in dataclasses.fields(self)}
+        unknown = sorted(set(overrides) - known)
+        if unknown:
+            raise InputError(f"reconstruction config: unknown setting(s) {unknown}; "
+                             f"expected some of {sorted(known)}")
+        values = {}
+        for key, value in overrides.items():
+            current = getattr(self, key)
+            if dataclasses.is_dataclass(current) and isinstance(value, Mapping):
+                value = _build(type(current), {**dataclasses.asdict(current), **value}, key)
+            values[key] = value
+        return dataclasses.replace(self, **values)
+
+
+def _build(cls, values: Mapping[str, Any], name: str):
+    known = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise InputError(f"reconstruction config {name}: unknown setting(s) {unknown}; "
+                         f"expected some of {sorted(known)}")
+    typed = {}
+    for f in dataclasses.fields(cls):
+        if f.name in values:
+            value = values[f.name]
+            typed[f.name] = tuple(value) if isinstance(value, list) else value
+    return cls(**typed)
+
+
+def _jsonable(value):
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    return value
+
+
+#: ``paper``: the reference schedule at the views' full resolution (for a GPU).
+#: ``cpu-demo``: reduced resolution, frames, Gaussians and iterations so a trial trains in
+#: minutes on 2 CPU cores; densification and the learning-rate decay follow the shorter
+#: schedule.
+PRESETS: dict[str, dict] = {
+    "paper": {},
+    "cpu-demo": {
+        "coarse_iterations": 300,
+        "fine_iterations": 1200,
+        "image_px": 120,
+        "frames": 10,
+        "init_points": 6000,
+        "lambda_mask": 0.1,
+        "threads": 1,
+        "checkpoint_every": 250,
+        "densify": {"densify_from": 100, "densify_until": 900, "densify_interval": 100,
+                    "reset_interval": 100_000, "max_gaussians": 20_000},
+        "optim": {"lr_max_steps": 1200},
+        "deformation": {"resolution": (32, 32, 32, 10)},
+    },
+}
+
+
+def preset_config(name: str, overrides: Mapping[str, Any] | None = None) -> ReconstructionConfig:
+    """The :class:`ReconstructionConfig` of preset ``name`` with ``overrides`` applied."""
+    if name not in PRESETS:
+        raise InputError(f"unknown reconstruction preset {name!r}; known: {sorted(PRESETS)}")
+    return ReconstructionConfig().replace(PRESETS[name]).replace(overrides)
+
+
+__all__ = ["PRESETS", "ReconstructionConfig", "preset_config", "field"]

@@ -1,0 +1,154 @@
+"""CUDA backend: a thin wrapper of ``gsplat.rasterization`` (extra ``vessel4d[gpu]``).
+
+Maps :class:`~vessel4d.reconstruct.raster.RasterCamera` and the activated Gaussian
+parameters onto gsplat's documented API and gsplat's outputs back onto
+:class:`~vessel4d.reconstruct.raster.RenderOutput`, so the trainer does not care which
+backend ran. Differences from the ``torch`` backend that cannot be configured in
+gsplat (see ``docs/reconstruction_raster.md``): alpha is clamped at 0.999 instead of
+``alpha_max``, a pixel stops when ``T <= 1e-4`` (torch: ``T < transmittance_min``), and
+gsplat finds (tile, Gaussian) pairs from its own footprint radius.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import torch
+
+from vessel4d.errors import InputError
+from vessel4d.reconstruct.raster import RasterCamera, RenderOutput
+
+__all__ = ["GSPLAT_ALPHA_MIN", "GSPLAT_TRANSMITTANCE_MIN", "gsplat_available", "rasterize_gsplat"]
+
+log = logging.getLogger("vessel4d")
+
+# Constants hard-coded in gsplat's rasterize_to_pixels kernels (classic mode).
+GSPLAT_ALPHA_MIN = 1.0 / 255.0
+GSPLAT_TRANSMITTANCE_MIN = 1e-4
+_FAR_MM = 1e10  # no far culling (the torch backend has none either)
+
+_INSTALL_HINT = ('backend="gsplat" needs the gsplat package and a CUDA GPU: install the extra with '
+                 'pip install ".[gpu]" on a machine with CUDA, or use backend="torch"')
+
+
+def _import_gsplat():
+    try:
+        import gsplat  # noqa: PLC0415 (optional dependency, imported on use)
+    except Exception as exc:  # ImportError, or a CUDA build failure at import
+        raise InputError(f"{_INSTALL_HINT} (import gsplat failed: {exc})") from exc
+    return gsplat
+
+
+def gsplat_available() -> bool:
+    """True when gsplat imports and CUDA is available (what the GPU tests need)."""
+    try:
+        _import_gsplat()
+    except InputError:
+        return False
+    return torch.cuda.is_available()
+
+
+def _require_cuda(means: torch.Tensor) -> None:
+    if means.device.type != "cuda":
+        raise InputError(f"{_INSTALL_HINT}; the Gaussian tensors are on {means.device}, "
+                         "expected a CUDA device")
+
+
+def _deliver_screen_grad(proxy: torch.Tensor):
+    """Hook on gsplat's ``means2d`` that hands its gradient to our (N, 2) proxy.
+
+    gsplat composites from its own ``meta["means2d"]`` (1, N, 2); any tensor we derive
+    from it is not upstream of the loss, so ``retain_grad`` on it would see no
+    gradient. The hook writes (accumulates) the gradient the loss has w.r.t. gsplat's
+    centres into ``proxy.grad``; a shift of the origin by 0.5 px does not change it.
+    """
+    def hook(grad: torch.Tensor) -> None:
+        g = grad[0].detach()
+        proxy.grad = g.clone() if proxy.grad is None else proxy.grad + g
+
+    return hook
+
+
+def rasterize_gsplat(
+    means: torch.Tensor,
+    quats: torch.Tensor,
+    scales: torch.Tensor,
+    opacities: torch.Tensor,
+    colors: torch.Tensor,
+    camera: RasterCamera,
+    *,
+    background: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    eps2d: float = 0.3,
+    near_mm: float = 1.0,
+    alpha_min: float = GSPLAT_ALPHA_MIN,
+    alpha_max: float = 0.99,
+    transmittance_min: float = GSPLAT_TRANSMITTANCE_MIN,
+) -> RenderOutput:
+    """Render with ``gsplat.rasterization`` (see :func:`vessel4d.reconstruct.raster.rasterize`).
+
+    Parameters are those of :func:`~vessel4d.reconstruct.raster.rasterize`;
+    ``alpha_min`` and ``transmittance_min`` must equal gsplat's fixed 1/255 and 1e-4,
+    and ``alpha_max`` is accepted but gsplat always clamps at 0.999.
+
+    Returns
+    -------
+    RenderOutput
+        ``means2d`` is an (N, 2) tensor in our pixel convention (centres at integer
+        coordinates); after ``means2d.retain_grad()`` and ``backward()`` its ``.grad``
+        holds the loss gradient w.r.t. gsplat's projected centres (delivered by a
+        hook). ``n_pairs`` counts the pixel evaluations of gsplat's (tile, Gaussian)
+        intersections (tile_size^2 each), an upper bound of the pairs composited.
+        ``radii`` is gsplat's radius (the larger of its x/y radii in gsplat
+        >= 1.5), 0 for culled Gaussians.
+
+    Raises
+    ------
+    InputError
+        If gsplat cannot be imported, the tensors are not float32 on a CUDA device,
+        or ``alpha_min``/``transmittance_min`` differ from gsplat's constants.
+    """
+    gsplat = _import_gsplat()
+    _require_cuda(means)
+    if means.dtype != torch.float32:
+        raise InputError(f"rasterize(backend='gsplat'): expected float32 tensors, got {means.dtype}")
+    for name, value, fixed in (("alpha_min", alpha_min, GSPLAT_ALPHA_MIN),
+                               ("transmittance_min", transmittance_min, GSPLAT_TRANSMITTANCE_MIN)):
+        if abs(value - fixed) > 1e-12:
+            raise InputError(f"rasterize(backend='gsplat'): {name}={value} is not supported; "
+                             f"gsplat hard-codes {fixed}")
+    if alpha_max != 0.999:
+        log.debug("gsplat clamps alpha at 0.999 (alpha_max=%s is not configurable there)", alpha_max)
+    device, dtype = means.device, torch.float32
+    K, R, t = camera.tensors(dtype=dtype, device=device)
+    viewmat = torch.eye(4, dtype=dtype, device=device)
+    viewmat[:3, :3] = R
+    viewmat[:3, 3] = t
+    # gsplat puts pixel centres at (j + 0.5, i + 0.5); ours are at integers.
+    Ks = K.clone()
+    Ks[0, 2] += 0.5
+    Ks[1, 2] += 0.5
+    quats = quats / quats.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+    backgrounds = torch.as_tensor(background, dtype=dtype, device=device).reshape(1, 3)
+    render, alphas, meta = gsplat.rasterization(
+        means, quats, scales, opacities, colors,
+        viewmats=viewmat[None], Ks=Ks[None], width=camera.width, height=camera.height,
+        near_plane=near_mm, far_plane=_FAR_MM, eps2d=eps2d, sh_degree=None,
+        packed=False, rasterize_mode="classic", render_mode="RGB+ED", backgrounds=backgrounds,
+    )
+    screen = meta["means2d"]
+    means2d = screen[0] - 0.5
+    if screen.requires_grad:
+        screen.register_hook(_deliver_screen_grad(means2d))
+    radii = meta["radii"][0]
+    if radii.dim() == 2:  # gsplat >= 1.5 returns per-axis radii (N, 2)
+        radii = radii.max(dim=-1).values
+    return RenderOutput(
+        image=render[0, ..., :3],
+        alpha=alphas[0, ..., 0],
+        depth=render[0, ..., 3],
+        means2d=means2d,
+        radii=radii.to(torch.int32),
+        # gsplat evaluates every pixel of every (tile, Gaussian) intersection.
+        n_pairs=int(meta["isect_ids"].numel()) * int(meta.get("tile_size", 16)) ** 2
+        if "isect_ids" in meta else 0,
+    )

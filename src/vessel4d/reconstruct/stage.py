@@ -1,0 +1,171 @@
+"""The reconstruct stage: ``views.h5`` -> ``trajectories.h5`` (+ training diagnostics).
+
+Reads the masked, cropped views, resizes them to the preset's training resolution
+(``K`` adjusted exactly), initialises Gaussians on the visual hull of frame 0, trains
+(:func:`vessel4d.reconstruct.train.train`) and exports the Gaussians at every frame
+time of ``views.h5`` as a ``trajectories`` artifact, with a training log, a PSNR table
+(view, frame) and a preview render grid.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import pandas as pd
+
+from vessel4d.errors import InputError
+from vessel4d.io import atomic_path, read_artifact, write_artifact
+from vessel4d.reconstruct.config import preset_config
+from vessel4d.views import adjust_intrinsics, resize_image, resize_mask
+
+log = logging.getLogger("vessel4d")
+
+PathLike = str | os.PathLike
+
+
+def normalized_times(time_s: np.ndarray) -> np.ndarray:
+    """Frame times mapped to [0, 1] (first frame 0, last 1), the deformation field's time."""
+    time_s = np.asarray(time_s, dtype=np.float64)
+    span = time_s[-1] - time_s[0]
+    if len(time_s) < 2 or not span > 0:
+        raise InputError(f"need at least two frames with increasing time_s, got {time_s.tolist()}")
+    return (time_s - time_s[0]) / span
+
+
+def training_frames(n_frames: int, count: int | None) -> np.ndarray:
+    """Indices of ``count`` evenly spaced frames, first and last included (None: all)."""
+    if count is None or count >= n_frames:
+        return np.arange(n_frames)
+    return np.unique(np.rint(np.linspace(0, n_frames - 1, count)).astype(int))
+
+
+def load_training_views(views: Mapping[str, np.ndarray], *, image_px: int | None,
+                        frames: np.ndarray):
+    """TrainingViews from a read ``views`` artifact, resized to ``image_px`` (exact K)."""
+    from vessel4d.reconstruct.raster import RasterCamera
+    from vessel4d.reconstruct.train import TrainingViews
+
+    images, masks = views["images"][:, frames], views["masks"][:, frames]
+    n_views, n_frames, height, width = masks.shape
+    if height != width:
+        raise InputError(f"views are {width} x {height} px; the reconstruction expects square "
+                         f"views (views.h5 from prepare_views)")
+    size = width if image_px is None else int(image_px)
+    out_images = np.empty((n_views, n_frames, size, size, 3), dtype=np.float32)
+    out_masks = np.empty((n_views, n_frames, size, size), dtype=bool)
+    cameras = []
+    for v in range(n_views):
+        for f in range(n_frames):
+            image, mask = images[v, f], masks[v, f]
+            if size != width:
+                image, mask = resize_image(image, size), resize_mask(mask, size)
+            out_images[v, f] = image / 255.0
+            out_masks[v, f] = mask
+        K = adjust_intrinsics(views["K"][v], (0, 0, width, height), size)
+        cameras.append(RasterCamera(K=K, R_cam_world=views["R_cam_world"][v],
+                                    t_cam_world=views["t_cam_world"][v], width=size, height=size))
+    times = normalized_times(views["time_s"])[frames]
+    return TrainingViews(out_images, out_masks, cameras, times, [str(n) for n in views["view_names"]])
+
+
+def reconstruct_trial(views_path: PathLike, out: PathLike, *, preset: str = "cpu-demo",
+                      overrides: Mapping[str, Any] | None = None, checkpoint_dir=None,
+                      log_csv: PathLike | None = None, psnr_csv: PathLike | None = None,
+                      preview_png: PathLike | None = None, progress: bool = True) -> Path:
+    """Reconstruct one trial from ``views.h5`` into ``trajectories.h5``.
+
+    Parameters
+    ----------
+    views_path : path-like
+        ``views`` artifact.
+    out : path-like
+        Destination ``trajectories`` artifact (``source_format`` ``vessel4d-4dgs``):
+        positions and scales at every frame time of the views, colours and opacity.
+    preset : {"paper", "cpu-demo"}
+    overrides : mapping, optional
+        Settings replacing the preset's (:meth:`ReconstructionConfig.replace`).
+    checkpoint_dir : path-like, optional
+        Resume from / checkpoint to ``checkpoint_dir/checkpoint.pt``.
+    log_csv, psnr_csv, preview_png : path-like, optional
+        Training log (one row per iteration), PSNR of every view and frame of the final
+        model at the training resolution, and a target | render | error grid at the
+        last frame.
+    progress : bool
+
+    Returns
+    -------
+    pathlib.Path
+        ``out``.
+    """
+    import torch
+
+    from vessel4d.reconstruct.diagnostics import preview_grid, psnr_table, trajectories_data
+    from vessel4d.reconstruct.init import visual_hull_points, random_volume_points, \
+        view_frustum_bounds
+    from vessel4d.reconstruct.train import _render, train
+
+    config = preset_config(preset, overrides)
+    views = read_artifact(views_path, "views")
+    n_frames = len(views["time_s"])
+    frames = training_frames(n_frames, config.frames)
+    data = load_training_views(views, image_px=config.image_px, frames=frames)
+    K = np.stack([np.asarray(c.K, float) for c in data.cameras])
+    R, t = views["R_cam_world"], views["t_cam_world"]
+    size = np.array([[c.width, c.height] for c in data.cameras])
+    if config.init == "visual-hull":
+        points, colors = visual_hull_points(
+            data.masks[:, 0], K, R, t, size, images=(data.images[:, 0] * 255).astype(np.uint8),
+            voxel_mm=config.init_voxel_mm, n_points=config.init_points, seed=config.seed)
+    else:
+        points, colors = random_volume_points(view_frustum_bounds(K, R, t, size),
+                                              config.init_points, seed=config.seed)
+    if len(points) == 0:
+        raise InputError(f"{views_path}: the visual hull of frame 0 is empty (masks disagree "
+                         f"between views?); try init='random'")
+    bounds = np.stack([points.min(axis=0) - config.bounds_padding_mm,
+                       points.max(axis=0) + config.bounds_padding_mm])
+    log.info("reconstruct %s: %d views x %d training frames at %d px, %d initial Gaussians "
+             "(%s), preset %s", views_path, len(data.cameras), len(frames), data.cameras[0].width,
+             len(points), config.init, preset)
+    result = train(data, config, init_points=points, init_colors=colors, bounds_mm=bounds,
+                   checkpoint_dir=checkpoint_dir, progress=progress)
+
+    model, deformation = result.model, result.deformation
+    all_times = normalized_times(views["time_s"])
+    with torch.no_grad():
+        positions, scales = [], []
+        for time in all_times:
+            means_t, log_scales_t, _ = deformation(model.means, model.log_scales, model.quats,
+                                                   float(time))
+            positions.append(means_t.cpu().numpy())
+            scales.append(torch.exp(log_scales_t).cpu().numpy())
+        data_out = trajectories_data(np.stack(positions), model.colors().clamp(0, 1).cpu().numpy(),
+                                     model.opacities().cpu().numpy(), np.stack(scales),
+                                     views["time_s"])
+        if psnr_csv is not None or preview_png is not None:
+            renders = np.stack([[_render(model, deformation, cam, float(data.times[f]), config,
+                                         static=False).image.clamp(0, 1).cpu().numpy()
+                                 for f in range(len(frames))] for cam in data.cameras])
+    write_artifact(out, "trajectories", data_out,
+                   params={"preset": preset, "config": config.as_dict(),
+                           "training_frames": frames.tolist()},
+                   inputs={"views": views_path}, attrs={"source_format": "vessel4d-4dgs"})
+    if log_csv is not None:
+        with atomic_path(log_csv) as tmp:
+            pd.DataFrame(result.history).to_csv(tmp, index=False, float_format="%.6g")
+    if psnr_csv is not None:
+        table = psnr_table(renders, data.images, data.masks, view_names=data.names)
+        table["frame"] = frames[table["frame"].to_numpy()]
+        with atomic_path(psnr_csv) as tmp:
+            table.to_csv(tmp, index=False, float_format="%.4f")
+        log.info("reconstruct: PSNR (masked) median %.2f dB, min %.2f dB",
+                 table["psnr_db"].median(), table["psnr_db"].min())
+    if preview_png is not None:
+        preview_grid(renders, data.images, data.names, preview_png, frame=len(frames) - 1,
+                     masks=data.masks,
+                     title=f"Reconstruction ({preset}): target | render | error, last frame")
+    return Path(out)

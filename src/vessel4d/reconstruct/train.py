@@ -1,0 +1,263 @@
+"""Training loop of the 4DGS reconstruction: coarse static stage, fine dynamic stage.
+
+:func:`train` fits canonical Gaussians and a HexPlane deformation field to the
+masked, cropped views of a trial (arrays from ``views.h5``), checkpointing every
+``checkpoint_every`` iterations so a killed run resumes where it stopped with the same
+result as an uninterrupted one (same seed, same machine and thread count). Each
+iteration draws one frame and ``views_per_iteration`` views of it with a seeded
+``torch.Generator``; the loss is the mean over those views of L1 (plus optional
+D-SSIM and alpha-vs-mask terms), plus the HexPlane regularisers in the fine stage.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from tqdm import tqdm
+
+from vessel4d.errors import InputError
+from vessel4d.reconstruct.config import ReconstructionConfig
+from vessel4d.reconstruct.gaussians import GaussianModel
+from vessel4d.reconstruct.optim import make_optimizer_from_config, step_schedule
+from vessel4d.reconstruct.raster import RasterCamera, rasterize
+from vessel4d.reconstruct.strategy import DensificationStrategy
+
+log = logging.getLogger("vessel4d")
+
+STAGES = ("coarse", "fine")
+CHECKPOINT_FILE = "checkpoint.pt"
+
+
+@dataclass
+class TrainingViews:
+    """The training data: views of every frame and their cameras.
+
+    Attributes
+    ----------
+    images : ndarray, shape (V, T, H, W, 3), float32 in [0, 1]
+    masks : ndarray, shape (V, T, H, W), bool
+    cameras : list of RasterCamera, length V
+    times : ndarray, shape (T,)
+        Normalised times in [0, 1] of the frames (first 0, last 1).
+    names : list of str
+    """
+
+    images: np.ndarray
+    masks: np.ndarray
+    cameras: list
+    times: np.ndarray
+    names: list = field(default_factory=list)
+
+
+@dataclass
+class TrainResult:
+    """A trained reconstruction."""
+
+    model: GaussianModel
+    deformation: torch.nn.Module
+    history: list
+    config: ReconstructionConfig
+
+
+def scene_extent(cameras) -> float:
+    """3DGS's scene scale: 1.1 x the largest distance of a camera centre from their mean (mm)."""
+    centers = np.array([-np.asarray(c.R_cam_world, float).T @ np.asarray(c.t_cam_world, float)
+                        for c in cameras])
+    return float(1.1 * np.linalg.norm(centers - centers.mean(axis=0), axis=1).max())
+
+
+def ssim(a: torch.Tensor, b: torch.Tensor, *, window: int = 11, sigma: float = 1.5) -> torch.Tensor:
+    """Mean SSIM of two (H, W, 3) images in [0, 1] (Gaussian window, as 3DGS).
+
+    Parameters
+    ----------
+    a, b : torch.Tensor, shape (H, W, 3)
+    window : int
+        Side of the Gaussian window (px).
+    sigma : float
+        Its standard deviation (px).
+
+    Returns
+    -------
+    torch.Tensor
+        Scalar SSIM.
+    """
+    coords = torch.arange(window, dtype=a.dtype, device=a.device) - (window - 1) / 2
+    g = torch.exp(-coords**2 / (2 * sigma**2))
+    g = g / g.sum()
+    kernel = (g[:, None] * g[None, :]).expand(3, 1, window, window).contiguous()
+    x, y = a.permute(2, 0, 1)[None], b.permute(2, 0, 1)[None]
+
+    def blur(z):
+        return F.conv2d(z, kernel, padding=window // 2, groups=3)
+
+    mu_x, mu_y = blur(x), blur(y)
+    var_x = blur(x * x) - mu_x**2
+    var_y = blur(y * y) - mu_y**2
+    cov = blur(x * y) - mu_x * mu_y
+    c1, c2 = 0.01**2, 0.03**2
+    value = ((2 * mu_x * mu_y + c1) * (2 * cov + c2)) / ((mu_x**2 + mu_y**2 + c1) * (var_x + var_y + c2))
+    return value.mean()
+
+
+def _render(model, deformation, camera, t, config, *, static):
+    means, log_scales, quats = deformation(model.means, model.log_scales, model.quats,
+                                           None if static else t, static=static)
+    return rasterize(means, quats, torch.exp(log_scales), model.opacities(), model.colors(),
+                     camera, backend=config.backend)
+
+
+def _make_stage(model, deformation, config, stage, extent):
+    optimizer = make_optimizer_from_config(model, deformation if stage == "fine" else None,
+                                           config.optim, scene_extent=extent)
+    return optimizer, DensificationStrategy(config.densify)
+
+
+def _save_checkpoint(path: Path, state: dict) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+
+
+def train(data: TrainingViews, config: ReconstructionConfig, *, init_points: np.ndarray,
+          init_colors: np.ndarray, bounds_mm: np.ndarray, checkpoint_dir=None,
+          stop_after: int | None = None, progress: bool = True) -> TrainResult:
+    """Fit the Gaussians and the deformation field to ``data``.
+
+    Parameters
+    ----------
+    data : TrainingViews
+    config : ReconstructionConfig
+    init_points : ndarray, shape (M, 3)
+        Initial centres (mm).
+    init_colors : ndarray, shape (M, 3)
+        Their colours in [0, 1].
+    bounds_mm : ndarray, shape (2, 3)
+        Box of the deformation field (mm).
+    checkpoint_dir : path-like, optional
+        Folder of ``checkpoint.pt``; an existing checkpoint there is resumed.
+    stop_after : int, optional
+        Stop (after checkpointing) once this many iterations in total have run; for
+        testing resumption. None: run to the end.
+    progress : bool
+        tqdm progress with loss and PSNR.
+
+    Returns
+    -------
+    TrainResult
+    """
+    if config.threads is not None:
+        torch.set_num_threads(int(config.threads))
+    device = torch.device(config.device)
+    torch.manual_seed(config.seed)
+    extent = scene_extent(data.cameras)
+    images = torch.as_tensor(data.images, dtype=torch.float32, device=device)
+    masks = torch.as_tensor(data.masks, dtype=torch.float32, device=device)
+    n_views, n_frames = images.shape[:2]
+    if config.views_per_iteration > n_views:
+        raise InputError(f"views_per_iteration={config.views_per_iteration} but only {n_views} "
+                         f"views")
+
+    model = GaussianModel.from_points(np.asarray(init_points, np.float32),
+                                      np.asarray(init_colors, np.float32)).to(device)
+    deformation = config.deformation.build(bounds_mm[0], bounds_mm[1]).to(device)
+    generator = torch.Generator().manual_seed(config.seed)
+    history: list[dict] = []
+    stage_index, iteration = 0, 0
+    ckpt = None if checkpoint_dir is None else Path(checkpoint_dir) / CHECKPOINT_FILE
+    optimizer, strategy = _make_stage(model, deformation, config, STAGES[0], extent)
+    if ckpt is not None and ckpt.is_file():
+        state = torch.load(ckpt, map_location=device, weights_only=True)
+        if state["config"] != config.as_dict():
+            raise InputError(f"{ckpt}: checkpoint of a different configuration; delete it to "
+                             f"start over")
+        model.load_state_dict(state["model"])
+        deformation.load_state_dict(state["deformation"])
+        stage_index, iteration = int(state["stage_index"]), int(state["iteration"])
+        if stage_index < len(STAGES):
+            optimizer, strategy = _make_stage(model, deformation, config, STAGES[stage_index],
+                                              extent)
+        if state["optimizer"] is not None:   # None: saved at a stage boundary
+            optimizer.load_state_dict(state["optimizer"])
+            strategy.load_state_dict(state["strategy"])
+        generator.set_state(state["generator"])
+        history = list(state["history"])
+        log.info("resumed from %s: %s stage, iteration %d", ckpt, STAGES[stage_index], iteration)
+
+    totals = {"coarse": config.coarse_iterations, "fine": config.fine_iterations}
+    done_before = sum(totals[s] for s in STAGES[:stage_index]) + iteration
+    bar = tqdm(total=sum(totals.values()), initial=done_before, desc="reconstruct",
+               unit="it", disable=not progress)
+    run_count = 0
+    with bar:
+        while stage_index < len(STAGES):
+            stage = STAGES[stage_index]
+            static = stage == "coarse"
+            while iteration < totals[stage]:
+                iteration += 1
+                step_schedule(optimizer, iteration)
+                frame = 0 if static else int(torch.randint(n_frames, (1,), generator=generator))
+                chosen = torch.randperm(n_views, generator=generator)[:config.views_per_iteration]
+                t = float(data.times[frame])
+                loss = torch.zeros((), device=device)
+                l1_sum = 0.0
+                renders = []
+                for v in chosen.tolist():
+                    out = _render(model, deformation, data.cameras[v], t, config, static=static)
+                    out.means2d.retain_grad()
+                    target = images[v, frame]
+                    l1 = (out.image - target).abs().mean()
+                    term = (1.0 - config.lambda_dssim) * l1
+                    if config.lambda_dssim:
+                        term = term + config.lambda_dssim * (1.0 - ssim(out.image, target))
+                    if config.lambda_mask:
+                        term = term + config.lambda_mask * (out.alpha - masks[v, frame]).abs().mean()
+                    loss = loss + term / len(chosen)
+                    l1_sum += float(l1.detach())
+                    renders.append((v, out))
+                if not static:
+                    loss = loss + deformation.regularization(config.deformation)
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                for v, out in renders:
+                    camera = data.cameras[v]
+                    grad = out.means2d.grad
+                    if grad is not None:
+                        strategy.accumulate(grad, out.radii > 0, camera.width, camera.height,
+                                            out.radii, loss_views=len(renders))
+                optimizer.step()
+                report = strategy.step(model, optimizer, iteration, scene_extent=extent)
+                l1_mean = l1_sum / len(renders)
+                record = {"stage": stage, "iteration": iteration, "loss": float(loss.detach()),
+                          "l1": l1_mean, "num_gaussians": model.num_gaussians,
+                          "cloned": report["cloned"], "split": report["split"],
+                          "pruned": report["pruned"]}
+                history.append(record)
+                bar.update(1)
+                bar.set_postfix(stage=stage, loss=f"{record['loss']:.4f}", n=model.num_gaussians)
+                run_count += 1
+                last = iteration == totals[stage]
+                if ckpt is not None and (iteration % config.checkpoint_every == 0 or last):
+                    next_stage, next_iter = (stage_index + 1, 0) if last else (stage_index, iteration)
+                    _save_checkpoint(ckpt, {
+                        "config": config.as_dict(), "model": model.state_dict(),
+                        "deformation": deformation.state_dict(),
+                        "optimizer": (optimizer.state_dict() if not last else None),
+                        "strategy": (strategy.state_dict() if not last else None),
+                        "stage_index": next_stage, "iteration": next_iter,
+                        "generator": generator.get_state(), "history": history})
+                if stop_after is not None and done_before + run_count >= stop_after:
+                    return TrainResult(model, deformation, history, config)
+            stage_index += 1
+            iteration = 0
+            if stage_index < len(STAGES):
+                optimizer, strategy = _make_stage(model, deformation, config,
+                                                  STAGES[stage_index], extent)
+    return TrainResult(model, deformation, history, config)
+

@@ -1,0 +1,205 @@
+"""The 4DGS training loop and the reconstruct stage on a tiny known scene."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from vessel4d.io import read_artifact, write_artifact  # noqa: E402
+from vessel4d.reconstruct.config import ReconstructionConfig, preset_config  # noqa: E402
+from vessel4d.reconstruct.raster import RasterCamera, rasterize  # noqa: E402
+from vessel4d.reconstruct.stage import (load_training_views, normalized_times,  # noqa: E402
+                                        reconstruct_trial, training_frames)
+from vessel4d.reconstruct.train import TrainingViews, scene_extent, ssim, train  # noqa: E402
+from vessel4d.synthetic.cameras import look_at  # noqa: E402
+
+SIZE, N_FRAMES = 40, 3
+SHIFT_MM = np.array([2.0, 0.0, 0.0])     # the scene translates by 2 mm over the sequence
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def _cameras():
+    f = 4.0 * SIZE
+    K = np.array([[f, 0, (SIZE - 1) / 2], [0, f, (SIZE - 1) / 2], [0, 0, 1.0]])
+    cams = []
+    for center in ([0, -60, 30], [50, 30, 30], [-50, 30, -30]):
+        R, t = look_at(np.array(center, float))
+        cams.append(RasterCamera(K=K, R_cam_world=R, t_cam_world=t, width=SIZE, height=SIZE))
+    return cams
+
+
+def _scene(seed=0, n=40):
+    rng = np.random.default_rng(seed)
+    means = rng.uniform(-4, 4, (n, 3)).astype(np.float32)
+    colors = rng.uniform(0.2, 1.0, (n, 3)).astype(np.float32)
+    return means, colors
+
+
+def _views(cams):
+    """Target images of the moving scene rendered with our rasterizer, and their masks."""
+    means, colors = _scene()
+    n = len(means)
+    images = np.zeros((len(cams), N_FRAMES, SIZE, SIZE, 3), np.float32)
+    for f, frac in enumerate(np.linspace(0, 1, N_FRAMES)):
+        moved = torch.as_tensor((means + frac * SHIFT_MM).astype(np.float32))
+        for v, cam in enumerate(cams):
+            out = rasterize(moved, torch.tensor([[1.0, 0, 0, 0]]).repeat(n, 1),
+                            torch.full((n, 3), 0.8), torch.full((n,), 0.9),
+                            torch.as_tensor(colors), cam)
+            images[v, f] = out.image.numpy()
+    return images, images.max(axis=-1) > 0.05
+
+
+def _small_config(**overrides):
+    values = dict(coarse_iterations=12, fine_iterations=24, checkpoint_every=6,
+                  init_points=200, threads=1,
+                  densify={"densify_from": 4, "densify_until": 30, "densify_interval": 6,
+                           "reset_interval": 100_000, "grad_threshold": 1e-5},
+                  optim={"lr_max_steps": 36}, deformation={"resolution": (8, 8, 8, 3)})
+    values.update(overrides)
+    return ReconstructionConfig().replace(values)
+
+
+@pytest.fixture(scope="module")
+def problem():
+    cams = _cameras()
+    images, masks = _views(cams)
+    data = TrainingViews(images, masks, cams, np.linspace(0, 1, N_FRAMES), ["a", "b", "c"])
+    rng = np.random.default_rng(1)
+    points = rng.uniform(-5, 5, (200, 3)).astype(np.float32)
+    colors = np.full((200, 3), 0.5, np.float32)
+    bounds = np.array([[-10.0, -10, -10], [10, 10, 10]])
+    return data, points, colors, bounds
+
+
+def _params(result):
+    return {**{f"model.{k}": v.detach().clone() for k, v in result.model.state_dict().items()
+               if torch.is_tensor(v)},
+            **{f"def.{k}": v.detach().clone() for k, v in result.deformation.state_dict().items()}}
+
+
+def test_training_lowers_the_loss_and_is_deterministic(problem):
+    data, points, colors, bounds = problem
+    config = _small_config()
+    a = train(data, config, init_points=points, init_colors=colors, bounds_mm=bounds,
+              progress=False)
+    b = train(data, config, init_points=points, init_colors=colors, bounds_mm=bounds,
+              progress=False)
+    coarse = [h["l1"] for h in a.history if h["stage"] == "coarse"]
+    assert np.mean(coarse[-3:]) < 0.9 * np.mean(coarse[:3])
+    assert [h["stage"] for h in a.history].count("fine") == config.fine_iterations
+    pa, pb = _params(a), _params(b)
+    assert pa.keys() == pb.keys()
+    for key in pa:
+        assert torch.equal(pa[key], pb[key]), key
+
+
+@pytest.mark.parametrize("stop_after", [6, 12, 18])   # inside coarse, at the boundary, in fine
+def test_killed_run_resumes_to_the_same_result(problem, tmp_path, stop_after):
+    data, points, colors, bounds = problem
+    config = _small_config()
+    full = train(data, config, init_points=points, init_colors=colors, bounds_mm=bounds,
+                 progress=False)
+    ckpt = tmp_path / "ckpt"
+    ckpt.mkdir()
+    train(data, config, init_points=points, init_colors=colors, bounds_mm=bounds,
+          checkpoint_dir=ckpt, stop_after=stop_after, progress=False)
+    resumed = train(data, config, init_points=points, init_colors=colors, bounds_mm=bounds,
+                    checkpoint_dir=ckpt, progress=False)
+    assert len(resumed.history) == len(full.history)
+    pf, pr = _params(full), _params(resumed)
+    for key in pf:
+        assert torch.equal(pf[key], pr[key]), key
+    other = _small_config(seed=1)
+    from vessel4d.errors import InputError
+
+    with pytest.raises(InputError, match="different configuration"):
+        train(data, other, init_points=points, init_colors=colors, bounds_mm=bounds,
+              checkpoint_dir=ckpt, progress=False)
+
+
+def test_ssim_peer_and_scene_extent():
+    from skimage.metrics import structural_similarity
+
+    rng = np.random.default_rng(0)
+    a = rng.random((32, 32, 3)).astype(np.float64)
+    b = np.clip(a + rng.normal(0, 0.1, a.shape), 0, 1)
+    ours = float(ssim(torch.as_tensor(a), torch.as_tensor(b)))
+    peer = structural_similarity(a, b, channel_axis=2, data_range=1.0, gaussian_weights=True,
+                                 sigma=1.5, use_sample_covariance=False)
+    # skimage crops the border (valid convolution); ours zero-pads as 3DGS: close, not equal.
+    assert ours == pytest.approx(peer, abs=0.03)
+    assert float(ssim(torch.as_tensor(a), torch.as_tensor(a))) == pytest.approx(1.0, abs=1e-6)
+    cams = _cameras()
+    centers = np.array([[0, -60, 30], [50, 30, 30], [-50, 30, -30]], float)
+    expected = 1.1 * np.linalg.norm(centers - centers.mean(axis=0), axis=1).max()
+    assert scene_extent(cams) == pytest.approx(expected, rel=1e-9)
+
+
+def test_time_and_frame_helpers():
+    np.testing.assert_allclose(normalized_times([0.5, 1.0, 1.5, 2.5]), [0, 0.25, 0.5, 1.0])
+    np.testing.assert_array_equal(training_frames(20, 10), [0, 2, 4, 6, 8, 11, 13, 15, 17, 19])
+    np.testing.assert_array_equal(training_frames(5, None), np.arange(5))
+    np.testing.assert_array_equal(training_frames(5, 9), np.arange(5))
+
+
+def test_presets_and_overrides():
+    from vessel4d.errors import InputError
+
+    paper = preset_config("paper")
+    assert (paper.coarse_iterations, paper.fine_iterations) == (3000, 20_000)
+    demo = preset_config("cpu-demo", {"fine_iterations": 10, "densify": {"densify_until": 5}})
+    assert demo.fine_iterations == 10 and demo.densify.densify_until == 5
+    assert demo.densify.densify_interval == 100      # the rest of the preset is kept
+    with pytest.raises(InputError, match="unknown setting"):
+        preset_config("cpu-demo", {"fine_iteration": 3})
+    with pytest.raises(InputError, match="unknown reconstruction preset"):
+        preset_config("fast")
+
+
+def _write_views(path, cams, images, masks):
+    V, T = masks.shape[:2]
+    write_artifact(path, "views", {
+        "images": np.rint(images * 255).astype(np.uint8), "masks": masks,
+        "view_names": [f"cam{v + 1}" for v in range(V)], "time_s": np.arange(T) / 20.0,
+        "K": np.stack([c.K for c in cams]), "R_cam_world": np.stack([c.R_cam_world for c in cams]),
+        "t_cam_world": np.stack([c.t_cam_world for c in cams]),
+        "image_size": np.full((V, 2), SIZE), "crop_box": np.tile([0, 0, SIZE, SIZE], (V, 1))},
+        attrs={"undistorted": True})
+
+
+def test_reconstruct_stage_writes_trajectories_and_diagnostics(problem, tmp_path):
+    data, *_ = problem
+    views = tmp_path / "views.h5"
+    _write_views(views, data.cameras, data.images, data.masks)
+    half = load_training_views(read_artifact(views, "views"), image_px=SIZE // 2,
+                               frames=np.arange(N_FRAMES))
+    # A resize by 1/2 maps pixel edges: f' = f / 2, c' = (c + 0.5) / 2 - 0.5.
+    np.testing.assert_allclose(half.cameras[0].K[0, 0], 2.0 * SIZE)
+    np.testing.assert_allclose(half.cameras[0].K[0, 2], SIZE / 4 - 0.5)
+    out = tmp_path / "trajectories.h5"
+    reconstruct_trial(views, out, preset="paper", overrides={
+        "coarse_iterations": 6, "fine_iterations": 6, "init": "random", "init_points": 150,
+        "threads": 1, "deformation": {"resolution": (8, 8, 8, 3)}},
+        log_csv=tmp_path / "log.csv", psnr_csv=tmp_path / "psnr.csv",
+        preview_png=tmp_path / "preview.png", progress=False)
+    traj = read_artifact(out, "trajectories")
+    assert traj.attrs["source_format"] == "vessel4d-4dgs"
+    assert traj["positions"].shape[0] == N_FRAMES and traj["scales"].shape == traj["positions"].shape
+    np.testing.assert_allclose(traj["time_s"], np.arange(N_FRAMES) / 20.0)
+    assert np.all((traj["opacity"] > 0) & (traj["opacity"] < 1))
+    import pandas as pd
+
+    psnr = pd.read_csv(tmp_path / "psnr.csv")
+    assert len(psnr) == 3 * N_FRAMES and np.isfinite(psnr["psnr_db"]).all()
+    assert len(pd.read_csv(tmp_path / "log.csv")) == 12
+    assert (tmp_path / "preview.png").stat().st_size > 1000
