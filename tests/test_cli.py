@@ -86,5 +86,18 @@ def test_front_commands_from_renders_to_views(tmp_path):
     assert art["images"].shape == (9, 3, 120, 120, 3)
     # 240 of the 272 px frames resized to 120: f = 640 px * 120 / 240 = 320 px.
     np.testing.assert_allclose(art["K"][:, 0, 0], 320.0, rtol=0.01)
+    dnerf = tmp_path / "dnerf"
+    _cli("export-dnerf", str(views), "--test-views", "cam5", "--out", str(dnerf))
+    import json
+
+    train = json.loads((dnerf / "transforms_train.json").read_text())
+    assert len(train["frames"]) == 8 * 3 and 0.3 < train["camera_angle_x"] < 0.45
+    traj = tmp_path / "trajectories.h5"
+    _cli("reconstruct", str(views), "--set", json.dumps({
+        "coarse_iterations": 3, "fine_iterations": 3, "init_points": 300, "image_px": 60,
+        "deformation": {"resolution": [8, 8, 8, 3]}}), "--report-dir", str(tmp_path / "rec"),
+        "--out", str(traj))
+    assert read_artifact(traj, "trajectories")["positions"].shape[0] == 3
+    assert (tmp_path / "rec" / "psnr.csv").is_file()
     bad = _cli("calibrate", "--images", "cam1", "--out", str(tmp_path / "x.h5"), check=False)
     assert bad.returncode != 0 and "NAME=VALUE" in bad.stderr

@@ -145,6 +145,31 @@ def _views(args) -> None:
               size_px=args.size_px, resize_px=args.resize_px, undistort=not args.no_undistort)
 
 
+def _reconstruct(args) -> None:
+    import json
+
+    from vessel4d.reconstruct.stage import reconstruct_trial
+
+    report = {}
+    if args.report_dir:
+        folder = Path(args.report_dir)
+        report = dict(log_csv=folder / "training_log.csv", psnr_csv=folder / "psnr.csv",
+                      preview_png=folder / "preview.png")
+    try:
+        overrides = json.loads(args.set) if args.set else None
+    except json.JSONDecodeError as exc:
+        raise SystemExit(f"vessel4d reconstruct: --set is not JSON ({exc})") from None
+    run_stage(reconstruct_trial, args.views, args.out, preset=args.preset, overrides=overrides,
+              checkpoint_dir=args.checkpoint_dir, **report)
+
+
+def _export_dnerf(args) -> None:
+    from vessel4d.reconstruct.interop import export_dnerf
+
+    run_stage(export_dnerf, args.views, args.out, test_views=tuple(args.test_views),
+              scale_mm_per_unit=args.mm_per_unit)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="vessel4d", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"vessel4d {__version__}")
@@ -257,6 +282,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-undistort", action="store_true")
     p.add_argument("--out", required=True, help="views.h5")
     p.set_defaults(func=_views)
+
+    p = sub.add_parser("reconstruct", help="4DGS reconstruction of views.h5 into trajectories.h5 "
+                                          "(accuracy targets not yet demonstrated)")
+    p.add_argument("views")
+    p.add_argument("--preset", choices=("cpu-demo", "paper"), default="cpu-demo")
+    p.add_argument("--set", help='JSON overrides, e.g. \'{"fine_iterations": 3000}\'')
+    p.add_argument("--checkpoint-dir", help="resume from / checkpoint to this folder")
+    p.add_argument("--report-dir", help="write training_log.csv, psnr.csv, preview.png here")
+    p.add_argument("--out", required=True, help="trajectories.h5")
+    p.set_defaults(func=_reconstruct)
+
+    p = sub.add_parser("export-dnerf", help="views.h5 as a D-NeRF/Blender dataset for the "
+                                           "reference 4DGaussians implementation")
+    p.add_argument("views")
+    p.add_argument("--test-views", nargs="+", default=["cam5"])
+    p.add_argument("--mm-per-unit", type=float, default=50.0,
+                   help="scene units of the export (import the PLYs back with the same value)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.set_defaults(func=_export_dnerf)
 
     p = sub.add_parser("inspect", help="print an artifact's format, params and datasets")
     p.add_argument("artifact")
