@@ -332,6 +332,7 @@ def test_deformation_fits_known_translation(one_thread):
         lr_means_final=0.0,
         lr_deformation_init=5e-4,
         lr_deformation_final=5e-5,
+        deformation_lr_scales_with_extent=True,
         lr_grid_init=1e-2,
         lr_grid_final=1e-3,
         lr_max_steps=600,
@@ -386,13 +387,17 @@ def test_make_optimizer_groups_and_schedule():
     assert n_mlp + n_grid == sum(p.numel() for p in d.parameters())
     rates = step_schedule(opt, 10_000)
     assert rates["means"] == pytest.approx(1.6e-5 * 50.0, rel=1e-9)
-    assert rates["deformation"] == pytest.approx(1.6e-5 * 50.0, rel=1e-9)
+    # Halfway through the log-linear decay 7e-4 -> 7e-6: 7e-5, not scaled by the extent.
+    assert rates["deformation"] == pytest.approx(7e-5, rel=1e-9)
     assert rates["grid"] == pytest.approx(1.6e-4, rel=1e-9)
     assert rates["opacity_logits"] == 0.05 and rates["log_scales"] == 0.005
     assert rates["quats"] == 0.001 and rates["sh_dc"] == 0.0025
     assert step_schedule(
         make_optimizer(m, d, scene_extent=50.0, grid_lr_scales_with_extent=True), 0
     )["grid"] == pytest.approx(1.6e-3 * 50)
+    assert step_schedule(
+        make_optimizer(m, d, scene_extent=50.0, deformation_lr_scales_with_extent=True), 0
+    )["deformation"] == pytest.approx(7e-4 * 50)
     with pytest.raises(InputError, match="scene_extent"):
         make_optimizer(m, d, scene_extent=0.0)
 

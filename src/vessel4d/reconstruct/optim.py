@@ -58,16 +58,22 @@ class ExponentialDecay:
 class OptimConfig:
     """Optimiser settings; reference 4DGS defaults (D-NeRF config where it overrides).
 
-    Rates for ``means`` and ``deformation`` are per mm of scene extent (multiplied by
-    ``scene_extent`` in :func:`make_optimizer`); the others are absolute.
+    Rates for ``means`` are per mm of scene extent (multiplied by ``scene_extent`` in
+    :func:`make_optimizer`); the others are absolute unless their ``*_scales_with_extent``
+    flag is set.
     """
 
     lr_means_init: float = 1.6e-4
     lr_means_final: float = 1.6e-6
     lr_means_delay_mult: float = 0.01
-    lr_deformation_init: float = 1.6e-4
-    lr_deformation_final: float = 1.6e-6
+    # The reference multiplies 1.6e-4 -> 1.6e-6 by its spatial_lr_scale (~4.4 for D-NeRF
+    # scenes, in scene units). The MLP weights are dimensionless, so in mm that scaling
+    # (x ~270 for our rig) kills the heads' ReLUs; we use the reference's effective
+    # absolute rates instead (deformation_lr_scales_with_extent=False).
+    lr_deformation_init: float = 7.0e-4
+    lr_deformation_final: float = 7.0e-6
     lr_deformation_delay_mult: float = 0.01
+    deformation_lr_scales_with_extent: bool = False
     lr_grid_init: float = 1.6e-3
     lr_grid_final: float = 1.6e-5
     grid_lr_scales_with_extent: bool = False
@@ -85,8 +91,9 @@ class OptimConfig:
 def make_optimizer(model: GaussianModel, deformation: DeformationField | None = None, *,
                    scene_extent: float, lr_means_init: float = 1.6e-4,
                    lr_means_final: float = 1.6e-6, lr_means_delay_mult: float = 0.01,
-                   lr_deformation_init: float = 1.6e-4, lr_deformation_final: float = 1.6e-6,
-                   lr_deformation_delay_mult: float = 0.01, lr_grid_init: float = 1.6e-3,
+                   lr_deformation_init: float = 7.0e-4, lr_deformation_final: float = 7.0e-6,
+                   lr_deformation_delay_mult: float = 0.01,
+                   deformation_lr_scales_with_extent: bool = False, lr_grid_init: float = 1.6e-3,
                    lr_grid_final: float = 1.6e-5, grid_lr_scales_with_extent: bool = False,
                    lr_max_steps: int = 20_000, lr_delay_steps: int = 0, lr_scales: float = 5e-3,
                    lr_quats: float = 1e-3, lr_opacity: float = 5e-2, lr_sh_dc: float = 2.5e-3,
@@ -103,7 +110,8 @@ def make_optimizer(model: GaussianModel, deformation: DeformationField | None = 
     scene_extent : float
         Scene size, mm (3DGS: 1.1 x the largest camera-centre distance from their mean; the
         trainer may use the diagonal of the object's box instead). Multiplies the ``means``
-        and ``deformation`` rates (and ``grid`` if ``grid_lr_scales_with_extent``).
+        rates (and ``deformation`` / ``grid`` if ``deformation_lr_scales_with_extent`` /
+        ``grid_lr_scales_with_extent``).
     lr_* : float
         See :class:`OptimConfig` (same names and defaults). ``*_init``/``*_final`` decay
         log-linearly over ``lr_max_steps``; the other groups are constant.
@@ -135,11 +143,12 @@ def make_optimizer(model: GaussianModel, deformation: DeformationField | None = 
     ]
     if deformation is not None:
         grid_scale = scene_extent if grid_lr_scales_with_extent else 1.0
+        mlp_scale = scene_extent if deformation_lr_scales_with_extent else 1.0
         groups += [
             {"params": deformation.mlp_parameters(), "name": "deformation",
-             "lr": lr_deformation_init * scene_extent,
+             "lr": lr_deformation_init * mlp_scale,
              "lr_schedule": schedule(lr_deformation_init, lr_deformation_final,
-                                     lr_deformation_delay_mult, scene_extent)},
+                                     lr_deformation_delay_mult, mlp_scale)},
             {"params": deformation.grid_parameters(), "name": "grid",
              "lr": lr_grid_init * grid_scale,
              # The reference's grid schedule reuses the deformation delay multiplier.

@@ -142,7 +142,9 @@ def reconstruct_trial(views_path: PathLike, out: PathLike, *, preset: str = "cpu
             means_t, log_scales_t, _ = deformation(model.means, model.log_scales, model.quats,
                                                    float(time))
             positions.append(means_t.cpu().numpy())
-            scales.append(torch.exp(log_scales_t).cpu().numpy())
+            # A log-scale driven very negative underflows exp() to 0 in float32: keep such
+            # degenerate Gaussians at a positive 1e-6 mm (the analysis filters them by radius).
+            scales.append(torch.exp(log_scales_t).clamp_min(1e-6).cpu().numpy())
         data_out = trajectories_data(np.stack(positions), model.colors().clamp(0, 1).cpu().numpy(),
                                      model.opacities().cpu().numpy(), np.stack(scales),
                                      views["time_s"])
