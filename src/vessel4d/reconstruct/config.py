@@ -11,7 +11,7 @@ torch import here, so configs can be built and validated anywhere.
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Mapping
 
 from vessel4d.errors import InputError
@@ -125,11 +125,7 @@ class ReconstructionConfig:
         """Copy with ``overrides`` (nested mappings update the nested configs)."""
         if not overrides:
             return self
-        known = {f.name for f in dataclasses.fields(self)}
-        unknown = sorted(set(overrides) - known)
-        if unknown:
-            raise InputError(f"reconstruction config: unknown setting(s) {unknown}; "
-                             f"expected some of {sorted(known)}")
+        _check_known(type(self), overrides, "reconstruction config")
         values = {}
         for key, value in overrides.items():
             current = getattr(self, key)
@@ -139,12 +135,16 @@ class ReconstructionConfig:
         return dataclasses.replace(self, **values)
 
 
-def _build(cls, values: Mapping[str, Any], name: str):
+def _check_known(cls, values: Mapping[str, Any], where: str) -> None:
     known = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(values) - known)
     if unknown:
-        raise InputError(f"reconstruction config {name}: unknown setting(s) {unknown}; "
-                         f"expected some of {sorted(known)}")
+        raise InputError(f"{where}: unknown setting(s) {unknown}; expected some of "
+                         f"{sorted(known)}")
+
+
+def _build(cls, values: Mapping[str, Any], name: str):
+    _check_known(cls, values, f"reconstruction config {name}")
     typed = {}
     for f in dataclasses.fields(cls):
         if f.name in values:
@@ -191,4 +191,4 @@ def preset_config(name: str, overrides: Mapping[str, Any] | None = None) -> Reco
     return ReconstructionConfig().replace(PRESETS[name]).replace(overrides)
 
 
-__all__ = ["PRESETS", "ReconstructionConfig", "preset_config", "field"]
+__all__ = ["PRESETS", "ReconstructionConfig", "preset_config"]
