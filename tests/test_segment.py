@@ -164,11 +164,17 @@ def test_bad_input_raises_and_leaves_no_artifact(clean, tmp_path):
 
 
 def test_sam2_is_not_imported_by_the_threshold_path():
+    # A fresh interpreter: other tests of the session import torch themselves.
+    import subprocess
     import sys
 
-    import vessel4d.segment  # noqa: F401
-
-    assert "torch" not in sys.modules
+    code = ("import sys, numpy as np\n"
+            "from vessel4d.segment import threshold_mask\n"
+            "image = np.zeros((16, 16, 3), np.uint8); image[4:12, 4:12] = 200\n"
+            "assert threshold_mask(image).sum() == 64\n"
+            "bad = [m for m in ('torch', 'sam2') if m in sys.modules]\n"
+            "assert not bad, bad\n")
+    subprocess.run([sys.executable, "-c", code], check=True)
 
 
 def test_threshold_speed(clean):

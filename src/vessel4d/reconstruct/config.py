@@ -178,8 +178,13 @@ PRESETS: dict[str, dict] = {
         "checkpoint_every": 250,
         "densify": {"densify_from": 100, "densify_until": 900, "densify_interval": 100,
                     "reset_interval": 100_000, "max_gaussians": 20_000},
-        "optim": {"lr_max_steps": 1200},
-        "deformation": {"resolution": (32, 32, 32, 10)},
+        # The short schedule needs a 10x grid rate, and no HexPlane regularisers: with them
+        # the time planes stayed pinned at 1 (L1/smoothness gradients outweigh the tiny
+        # photometric ones while the zero-initialised heads grow), so nothing moved
+        # (measured on the synthetic 3 mm pull: 0.004 mm vs 2.2 mm true; without: 1.8 mm).
+        "optim": {"lr_max_steps": 1200, "lr_grid_init": 1.6e-2, "lr_grid_final": 1.6e-4},
+        "deformation": {"resolution": (32, 32, 32, 10), "plane_tv_weight": 0.0,
+                        "time_smoothness_weight": 0.0, "l1_time_planes_weight": 0.0},
     },
 }
 
