@@ -111,9 +111,12 @@ FRONT = TRIALS[
 FRONT_SYNTHETIC = FRONT[FRONT["source_format"] == "synthetic"]
 
 
+# Rig sessions the front trials use (only these are calibrated).
+FRONT_SESSIONS = sorted({sheet_value(TRIALS, t, "session") for t in FRONT.index})
+
+
 def check_sessions():
-    named = {sheet_value(TRIALS, t, "session") for t in FRONT.index}
-    unknown = sorted(named - set(SESSIONS.index) - {None})
+    unknown = sorted(set(FRONT_SESSIONS) - set(SESSIONS.index))
     if unknown:
         raise WorkflowError(
             f"{config['trials']}: trials name session(s) {unknown} that are not in "
@@ -211,8 +214,7 @@ ALL_OUTPUTS = [
     *(expand("results/figures/{name}.png", name=FIGURES) if HAS_VALIDATION_FIGURES else []),
     *expand("results/videos/{trial}_{kind}.mp4", trial=ANALYSED.index,
             kind=["displacement", "stress"]),
-    *expand("results/sessions/{session}/calibration.h5",
-            session=sorted({sheet_value(TRIALS, t, "session") for t in FRONT.index})),
+    *expand("results/sessions/{session}/calibration.h5", session=FRONT_SESSIONS),
     *expand("results/trials/{trial}/views.h5", trial=FRONT.index),
     *expand("results/validation/{trial}_front.csv", trial=FRONT_SYNTHETIC.index),
 ]
@@ -296,12 +298,11 @@ def segmentation_options(wildcards):
 
 
 def synthetic_variant(wildcards):
-    """The rendered variant of a synthetic trial (config "auto": benchtop for bench-*)."""
+    """The rendered variant of a synthetic trial (config "auto": the condition's default)."""
+    from vessel4d.synthetic.deform import default_variant
+
     variant = config["synthetic"]["variant"]
-    if variant == "auto":
-        return "benchtop" if str(TRIALS.loc[wildcards.trial, "condition"]).startswith("bench") \
-            else "clean"
-    return variant
+    return default_variant(TRIALS.loc[wildcards.trial, "condition"]) if variant == "auto" else variant
 
 
 def views_options(wildcards):

@@ -15,6 +15,7 @@ import pandas as pd
 from vessel4d.errors import InputError
 from vessel4d.io import atomic_path, open_artifact, read_artifact
 from vessel4d.validation import front
+from vessel4d.views import rescale_intrinsics
 
 log = logging.getLogger("vessel4d")
 
@@ -63,9 +64,7 @@ def validate_front(gt_path: PathLike, calibration_path: PathLike, masks_path: Pa
     # Calibration stills may be at a higher resolution than the frames: compare K at
     # the ground truth's image size (exact edge mapping of a uniform resampling).
     scale = gt["cameras/image_size"][:, 0] / calib["image_size"][ci, 0]
-    K = np.array(calib["K"][ci], dtype=float)
-    K[:, :2, :2] *= scale[:, None, None]
-    K[:, :2, 2] = scale[:, None] * (K[:, :2, 2] + 0.5) - 0.5
+    K = np.stack([rescale_intrinsics(calib["K"][c], s) for c, s in zip(ci, scale)])
     errors = front.camera_errors(K, calib["R_cam_world"][ci], calib["t_cam_world"][ci],
                                  gt["cameras/K"], gt["cameras/R_cam_world"],
                                  gt["cameras/t_cam_world"])

@@ -106,7 +106,7 @@ def reconstruct_trial(views_path: PathLike, out: PathLike, *, preset: str = "cpu
     from vessel4d.reconstruct.diagnostics import preview_grid, psnr_table, trajectories_data
     from vessel4d.reconstruct.init import visual_hull_points, random_volume_points, \
         view_frustum_bounds
-    from vessel4d.reconstruct.train import _render, train
+    from vessel4d.reconstruct.train import render_frame, train
 
     config = preset_config(preset, overrides)
     views = read_artifact(views_path, "views")
@@ -149,9 +149,9 @@ def reconstruct_trial(views_path: PathLike, out: PathLike, *, preset: str = "cpu
                                      model.opacities().cpu().numpy(), np.stack(scales),
                                      views["time_s"])
         if psnr_csv is not None or preview_png is not None:
-            renders = np.stack([[_render(model, deformation, cam, float(data.times[f]), config,
-                                         static=False).image.clamp(0, 1).cpu().numpy()
-                                 for f in range(len(frames))] for cam in data.cameras])
+            renders = np.stack([[render_frame(model, deformation, cam, float(time), config,
+                                              static=False).image.clamp(0, 1).cpu().numpy()
+                                 for time in data.times] for cam in data.cameras])
     write_artifact(out, "trajectories", data_out,
                    params={"preset": preset, "config": config.as_dict(),
                            "training_frames": frames.tolist()},

@@ -106,7 +106,25 @@ def ssim(a: torch.Tensor, b: torch.Tensor, *, window: int = 11, sigma: float = 1
     return value.mean()
 
 
-def _render(model, deformation, camera, t, config, *, static):
+def render_frame(model, deformation, camera, t, config, *, static):
+    """Render the Gaussians deformed to normalised time ``t`` (canonical if ``static``).
+
+    Parameters
+    ----------
+    model : GaussianModel
+    deformation : DeformationField
+    camera : RasterCamera
+    t : float
+        Normalised time in [0, 1].
+    config : ReconstructionConfig
+        Supplies the rasteriser backend.
+    static : bool
+        Coarse stage: no deformation.
+
+    Returns
+    -------
+    RenderOutput
+    """
     means, log_scales, quats = deformation(model.means, model.log_scales, model.quats,
                                            None if static else t, static=static)
     return rasterize(means, quats, torch.exp(log_scales), model.opacities(), model.colors(),
@@ -209,7 +227,7 @@ def train(data: TrainingViews, config: ReconstructionConfig, *, init_points: np.
                 l1_sum = 0.0
                 renders = []
                 for v in chosen.tolist():
-                    out = _render(model, deformation, data.cameras[v], t, config, static=static)
+                    out = render_frame(model, deformation, data.cameras[v], t, config, static=static)
                     out.means2d.retain_grad()
                     target = images[v, frame]
                     l1 = (out.image - target).abs().mean()

@@ -29,6 +29,11 @@ from vessel4d.synthetic.phantom import Phantom, build_phantom
 
 CONDITIONS = ("bulk", "pull", "bench-cervical", "bench-terminus")
 DEFAULT_MAGNITUDE_MM = {"bulk": 14.0, "pull": 3.0, "bench-cervical": 4.0, "bench-terminus": 1.5}
+
+
+def default_variant(condition: str) -> str:
+    """Rendered variant of a condition when none is given: benchtop clutter for bench-*."""
+    return "benchtop" if str(condition).startswith("bench") else "clean"
 LATTICE_SIZE_MM = {"pull": 32.0, "bench-cervical": 40.0, "bench-terminus": 14.0}
 
 

@@ -132,7 +132,7 @@ class SynthesisConfig:
             raise ValueError(f"rig must be one of {sorted(cams.RIG_PRESETS)}, got {self.rig!r}")
         magnitude = (deform.DEFAULT_MAGNITUDE_MM[self.condition] if self.magnitude_mm is None
                      else float(self.magnitude_mm))
-        variant = self.variant or ("benchtop" if self.condition.startswith("bench") else "clean")
+        variant = self.variant or deform.default_variant(self.condition)
         if variant not in ("clean", "benchtop"):
             raise ValueError(f"variant must be 'clean' or 'benchtop', got {variant!r}")
         if int(self.lead_in_frames) != self.lead_in_frames or self.lead_in_frames < 0:
