@@ -93,6 +93,11 @@ views:
   resize_px: null          # optional output size for CPU runs (null: keep the crop size)
   undistort: true          # remove lens distortion before cropping
 
+# 4DGS reconstruction of the front trials: views.h5 -> trajectories.h5 (docs/reconstruction.md).
+reconstruction:
+  preset: cpu-demo         # cpu-demo: minutes per trial on 1 CPU core; paper: the reference schedule (for a GPU)
+  overrides: {}            # settings over the preset's, e.g. {backend: gsplat, device: cuda}
+
 # Synthetic ICA/MCA phantom trials (rows of the sheet with source_format "synthetic";
 # their condition is bulk, pull, bench-cervical or bench-terminus, magnitude_mm the
 # nominal displacement). CPU-sized defaults; the paper's rig at full resolution is

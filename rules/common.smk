@@ -49,9 +49,6 @@ TRIALS = read_trial_sheet(config["trials"])
 SYNTHETIC = TRIALS[TRIALS["source_format"] == "synthetic"]
 ORACLE = TRIALS[TRIALS["source_format"] == "oracle"]
 IMPORTED = TRIALS[TRIALS["source_format"].isin(["trajectories-h5", "ply-4dgs", "npy-xyzrgb"])]
-# Trials that have per-frame primitives and go through the analysis (recordings join
-# once reconstruction exists).
-ANALYSED = TRIALS[TRIALS.index.isin(IMPORTED.index) | (TRIALS["source_format"] == "oracle")]
 
 
 def check_oracle_sources():
@@ -109,6 +106,14 @@ FRONT = TRIALS[
        & TRIALS.index.map(lambda t: sheet_value(TRIALS, t, "session") is not None))
 ]
 FRONT_SYNTHETIC = FRONT[FRONT["source_format"] == "synthetic"]
+# Front trials are reconstructed (4DGS) into trajectories.h5.
+RECONSTRUCTED = FRONT
+# Trials that have per-frame primitives and go through the analysis.
+ANALYSED = TRIALS[TRIALS.index.isin(IMPORTED.index) | TRIALS.index.isin(ORACLE.index)
+                  | TRIALS.index.isin(RECONSTRUCTED.index)]
+# Trials validated against a ground truth: oracle diagnostics and reconstructed
+# synthetic trials.
+VALIDATED = TRIALS[TRIALS.index.isin(ORACLE.index) | TRIALS.index.isin(FRONT_SYNTHETIC.index)]
 
 
 # Rig sessions the front trials use (only these are calibrated).
@@ -159,15 +164,26 @@ def synthetic_options(wildcards):
     )
 
 
+def synthetic_source(trial):
+    """The synthetic trial whose ground truth ``trial`` (oracle or synthetic) is scored on."""
+    row = TRIALS.loc[trial]
+    return row["source"] if row["source_format"] == "oracle" else trial
+
+
 def rois_input(wildcards):
     row = TRIALS.loc[wildcards.trial]
-    if row["source_format"] == "oracle" and pd.isna(row["rois"]):
-        return f"results/synthetic/{row['source']}/rois.yaml"
+    if row["source_format"] in ("oracle", "synthetic") and pd.isna(row["rois"]):
+        return f"results/synthetic/{synthetic_source(wildcards.trial)}/rois.yaml"
     return row["rois"]
 
 
 def ground_truth(wildcards):
-    return f"results/synthetic/{ORACLE.loc[wildcards.trial, 'source']}/gt.h5"
+    return f"results/synthetic/{synthetic_source(wildcards.trial)}/gt.h5"
+
+
+def validation_source(wildcards):
+    """The source label of a validation row: the oracle, or our 4DGS reconstruction."""
+    return "oracle" if wildcards.trial in ORACLE.index else "4dgs"
 
 
 def curation_input(wildcards):
@@ -194,8 +210,9 @@ ORACLE_PULLS = sorted(
 )
 ORACLE_BULK = [t for t in ORACLE.index if SYNTHETIC.loc[ORACLE.loc[t, "source"], "condition"] == "bulk"]
 HAS_VALIDATION_FIGURES = bool(ORACLE_PULLS) and bool(ORACLE_BULK)
-# The tables need pull trials with an oracle (or, later, reconstructed) source.
-HAS_PULL_VALIDATION = bool(ORACLE_PULLS)
+# The tables need validated pull trials (oracle or reconstructed).
+HAS_PULL_VALIDATION = any(
+    SYNTHETIC.loc[synthetic_source(t), "condition"] == "pull" for t in VALIDATED.index)
 FIGURES = ["agreement_displacement_scf", "agreement_stress_scf", "agreement_displacement_no_scf",
            "agreement_stress_no_scf", "heatmaps", "bulk_control_displacement",
            "bulk_control_stress", "bulk_stress_histogram", "pulling_maps_displacement",
@@ -209,13 +226,14 @@ ALL_OUTPUTS = [
     *expand("results/synthetic/{trial}/gt.h5", trial=SYNTHETIC.index),
     *expand("results/synthetic/{trial}/preview_views.png", trial=SYNTHETIC.index),
     *expand("results/synthetic/{trial}/preview_deformation.png", trial=SYNTHETIC.index),
-    *expand("results/validation/{trial}.csv", trial=ORACLE.index),
+    *expand("results/validation/{trial}.csv", trial=VALIDATED.index),
     *(expand("results/tables/{stem}.csv", stem=VALIDATION_TABLES) if HAS_PULL_VALIDATION else []),
     *(expand("results/figures/{name}.png", name=FIGURES) if HAS_VALIDATION_FIGURES else []),
     *expand("results/videos/{trial}_{kind}.mp4", trial=ANALYSED.index,
             kind=["displacement", "stress"]),
     *expand("results/sessions/{session}/calibration.h5", session=FRONT_SESSIONS),
     *expand("results/trials/{trial}/views.h5", trial=FRONT.index),
+    *expand("results/trials/{trial}/reconstruction/preview.png", trial=RECONSTRUCTED.index),
     *expand("results/validation/{trial}_front.csv", trial=FRONT_SYNTHETIC.index),
 ]
 
@@ -307,3 +325,17 @@ def synthetic_variant(wildcards):
 
 def views_options(wildcards):
     return dict(config["views"])
+
+
+def reconstruction_options(wildcards):
+    """reconstruct_trial keywords: preset and overrides (config section)."""
+    section = config["reconstruction"]
+    return dict(preset=section["preset"], overrides=dict(section["overrides"] or {}))
+
+
+def reconstruction_threads():
+    """Threads of one reconstruction job: the preset's torch thread count (None: 1)."""
+    from vessel4d.reconstruct.config import preset_config
+
+    section = config["reconstruction"]
+    return preset_config(section["preset"], section["overrides"] or {}).threads or 1

@@ -1,6 +1,39 @@
-# Sources of per-frame primitives. Reconstruction (4DGS) comes later; for now an
-# external export (trajectories-h5, ply-4dgs, npy-xyzrgb) is imported, or the oracle
-# diagnostic is sampled on a synthetic trial's ground truth.
+# Sources of per-frame primitives: our 4DGS reconstruction of a front trial's views,
+# an external export (trajectories-h5, ply-4dgs, npy-xyzrgb), or the oracle diagnostic
+# sampled on a synthetic trial's ground truth.
+
+
+rule reconstruct:
+    input:
+        views="results/trials/{trial}/views.h5",
+    output:
+        trajectories="results/trials/{trial}/trajectories.h5",
+        log_csv="results/trials/{trial}/reconstruction/training_log.csv",
+        psnr_csv="results/trials/{trial}/reconstruction/psnr.csv",
+        preview_png=report(
+            "results/trials/{trial}/reconstruction/preview.png",
+            caption="../workflow/report/reconstruction_preview.rst",
+            category="Reconstruction",
+            subcategory="{trial}",
+        ),
+    wildcard_constraints:
+        trial=names_regex(RECONSTRUCTED),
+    params:
+        options=reconstruction_options,
+        # Unfinished runs resume from here (kept out of the outputs, which Snakemake
+        # deletes after a failure); deleted once the trajectories are written.
+        checkpoint_dir="results/trials/{trial}/reconstruction",
+        trial="{trial}",
+        code=stage_digest("reconstruct"),
+    threads: reconstruction_threads()
+    log:
+        "results/logs/{trial}/reconstruct.log",
+    benchmark:
+        "results/benchmarks/{trial}/reconstruct.tsv"
+    conda:
+        "../envs/vessel4d.yaml"
+    script:
+        "../workflow/scripts/reconstruct.py"
 
 
 rule import_trajectories:

@@ -11,11 +11,11 @@ rule validate_trial:
         row="results/validation/{trial}.csv",
         rois="results/validation/{trial}_rois.csv",
     wildcard_constraints:
-        trial=names_regex(ORACLE),
+        trial=names_regex(VALIDATED),
     params:
         options=lambda wildcards: dict(
             trial=wildcards.trial,
-            source=TRIALS.loc[wildcards.trial, "source_format"],
+            source=validation_source(wildcards),
             **config["stress"],
         ),
         trial="{trial}",
@@ -30,8 +30,8 @@ rule validate_trial:
 
 rule validation_tables:
     input:
-        rows=expand("results/validation/{trial}.csv", trial=ORACLE.index),
-        rois=expand("results/validation/{trial}_rois.csv", trial=ORACLE.index),
+        rows=expand("results/validation/{trial}.csv", trial=VALIDATED.index),
+        rois=expand("results/validation/{trial}_rois.csv", trial=VALIDATED.index),
     output:
         **{
             f"{stem}_{ext}": report(

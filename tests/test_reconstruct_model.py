@@ -281,6 +281,35 @@ def test_deformation_identity_at_init(depth):
     assert float(d.heads["position"][-1].weight.grad.abs().sum()) > 0
 
 
+def test_displacement_scale_multiplies_only_the_position_delta():
+    rng = np.random.default_rng(5)
+    m = GaussianModel.from_points(rng.uniform(-9, 9, size=(30, 3)), rng.uniform(size=(30, 3)))
+    torch.manual_seed(0)
+    unit = DeformationField(small_field(), net_width=16)
+    torch.manual_seed(0)
+    scaled = DeformationField(small_field(), net_width=16, displacement_scale_mm=4.0)
+    scaled.load_state_dict(unit.state_dict())
+    with torch.no_grad():
+        for d in (unit, scaled):
+            for head in d.heads.values():      # leave the identity
+                head[-1].weight.copy_(torch.linspace(-0.3, 0.3, head[-1].weight.numel())
+                                      .reshape(head[-1].weight.shape))
+        a = unit(m.means, m.log_scales, m.quats, 0.6)
+        b = scaled(m.means, m.log_scales, m.quats, 0.6)
+    delta = a[0] - m.means
+    assert float(delta.abs().max()) > 1e-3
+    # float32 positions up to 9 mm: the difference of sums carries ~1e-6 mm rounding.
+    torch.testing.assert_close(b[0] - m.means, 4.0 * delta, rtol=1e-5, atol=2e-5)
+    torch.testing.assert_close(b[1], a[1])
+    torch.testing.assert_close(b[2], a[2])
+    assert DeformationConfig(displacement_scale_mm=2.5).build(
+        [-1.0] * 3, [1.0] * 3).displacement_scale_mm == 2.5
+    from vessel4d.errors import InputError
+
+    with pytest.raises(InputError, match="displacement_scale_mm"):
+        DeformationField(small_field(), displacement_scale_mm=0.0)
+
+
 @pytest.fixture
 def one_thread():
     """Tiny matrices: intra-op threads only add overhead (and contend on a loaded 2-core box)."""

@@ -127,6 +127,51 @@ def test_killed_run_resumes_to_the_same_result(problem, tmp_path, stop_after):
               checkpoint_dir=ckpt, progress=False)
 
 
+def test_stale_checkpoint_of_other_data_is_refused_or_restarted(problem, tmp_path, caplog):
+    data, points, colors, bounds = problem
+    config = _small_config()
+    ckpt = tmp_path / "ckpt"
+    ckpt.mkdir()
+    train(data, config, init_points=points, init_colors=colors, bounds_mm=bounds,
+          checkpoint_dir=ckpt, stop_after=6, progress=False)
+    from dataclasses import replace
+
+    from vessel4d.errors import InputError
+
+    other = replace(data, images=np.ascontiguousarray(data.images[:, ::-1]))  # same config
+    with pytest.raises(InputError, match="different training data"):
+        train(other, config, init_points=points, init_colors=colors, bounds_mm=bounds,
+              checkpoint_dir=ckpt, progress=False)
+    fresh = train(other, config, init_points=points, init_colors=colors, bounds_mm=bounds,
+                  progress=False)
+    with caplog.at_level("WARNING", logger="vessel4d"):
+        restarted = train(other, config, init_points=points, init_colors=colors,
+                          bounds_mm=bounds, checkpoint_dir=ckpt, stale_checkpoint="restart",
+                          progress=False)
+    assert "starting over" in caplog.text
+    # Starting over gives exactly the uninterrupted run on the new data.
+    pf, pr = _params(fresh), _params(restarted)
+    for key in pf:
+        assert torch.equal(pf[key], pr[key]), key
+
+
+def test_densify_extent_follows_the_object_or_the_cameras(problem):
+    from vessel4d.reconstruct.train import densify_extent, object_extent
+
+    data, points, *_ = problem
+    # Four points at distance 1, 1, 3, 3 from their mean (5, 0, 0): 1.1 x 3.
+    rhombus = np.array([[1.0, 0, 0], [-1, 0, 0], [0, 3, 0], [0, -3, 0]]) + [[5, 0, 0]]
+    assert object_extent(rhombus) == pytest.approx(1.1 * 3.0)
+    cams = data.cameras
+    assert densify_extent(_small_config(), cams, points) == pytest.approx(scene_extent(cams))
+    assert densify_extent(_small_config(densify_extent_from="object"), cams, points) == \
+        pytest.approx(object_extent(points))
+    from vessel4d.errors import InputError
+
+    with pytest.raises(InputError, match="densify_extent_from"):
+        _small_config(densify_extent_from="scene")
+
+
 def test_ssim_peer_and_scene_extent():
     from skimage.metrics import structural_similarity
 
@@ -164,6 +209,12 @@ def test_presets_and_overrides():
         preset_config("cpu-demo", {"fine_iteration": 3})
     with pytest.raises(InputError, match="unknown reconstruction preset"):
         preset_config("fast")
+    # A value that arrived as text (e.g. a command-line config) is named, not a TypeError.
+    with pytest.raises(InputError, match="'coarse_iterations': '20'"):
+        preset_config("cpu-demo", {"coarse_iterations": "20"})
+    with pytest.raises(InputError, match="image_px"):
+        preset_config("cpu-demo", {"image_px": 120.5})
+    assert preset_config("cpu-demo", {"lambda_mask": 1}).lambda_mask == 1
 
 
 def _write_views(path, cams, images, masks):
@@ -187,11 +238,15 @@ def test_reconstruct_stage_writes_trajectories_and_diagnostics(problem, tmp_path
     np.testing.assert_allclose(half.cameras[0].K[0, 0], 2.0 * SIZE)
     np.testing.assert_allclose(half.cameras[0].K[0, 2], SIZE / 4 - 0.5)
     out = tmp_path / "trajectories.h5"
+    ckpt = tmp_path / "ckpt"
+    ckpt.mkdir()
     reconstruct_trial(views, out, preset="paper", overrides={
         "coarse_iterations": 6, "fine_iterations": 6, "init": "random", "init_points": 150,
-        "threads": 1, "deformation": {"resolution": (8, 8, 8, 3)}},
+        "threads": 1, "checkpoint_every": 4, "deformation": {"resolution": (8, 8, 8, 3)}},
+        checkpoint_dir=ckpt, keep_checkpoint=False,
         log_csv=tmp_path / "log.csv", psnr_csv=tmp_path / "psnr.csv",
         preview_png=tmp_path / "preview.png", progress=False)
+    assert list(ckpt.iterdir()) == []           # the finished run leaves no checkpoint
     traj = read_artifact(out, "trajectories")
     assert traj.attrs["source_format"] == "vessel4d-4dgs"
     assert traj["positions"].shape[0] == N_FRAMES and traj["scales"].shape == traj["positions"].shape

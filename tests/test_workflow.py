@@ -21,11 +21,29 @@ def _digests(root):
             if p.is_file() and p.suffix in (".h5", ".csv", ".npy", ".png", ".yaml")}
 
 
+# A reconstruction schedule of seconds for the determinism and wiring checks; the real
+# cpu-demo preset runs once, at the end of the default-study test.
+FAST_RECONSTRUCTION = """\
+reconstruction:
+  preset: cpu-demo
+  overrides:
+    coarse_iterations: 30
+    fine_iterations: 30
+    image_px: 120
+    frames: 4
+    init_points: 1500
+    checkpoint_every: 20
+    densify: {densify_from: 10, densify_until: 30, densify_interval: 10}
+    optim: {lr_max_steps: 30}
+"""
+
+
 def test_default_study_runs_deterministically_and_reruns_nothing(tmp_path):
     first = copy_workflow(tmp_path / "a")
     second = copy_workflow(tmp_path / "b")
     for wd in (first, second):
-        result = run_snakemake(wd)
+        (wd / "config" / "fast_reconstruction.yaml").write_text(FAST_RECONSTRUCTION)
+        result = run_snakemake(wd, "--configfile", "config/fast_reconstruction.yaml")
         assert result.returncode == 0, result.stderr[-3000:]
     digests = _digests(first)
     assert "results/trials/tube_pull/metrics.h5" in digests
@@ -37,15 +55,62 @@ def test_default_study_runs_deterministically_and_reruns_nothing(tmp_path):
     assert validation.loc[0, "source"] == "oracle" and validation.loc[0, "precision_1mm"] >= 0.99
     assert digests == _digests(second)
     summary = pd.read_csv(first / "results" / "study_summary.csv")
-    assert set(summary["trial"]) == {"tube_pull", "tube_bulk", "synth_pull_3mm_oracle"}
+    assert set(summary["trial"]) == {"tube_pull", "tube_bulk", "synth_pull_3mm_oracle",
+                                     "synth_pull_3mm"}
+    for name in ("trajectories.h5", "reconstruction/psnr.csv", "reconstruction/preview.png",
+                 "reconstruction/training_log.csv"):
+        assert f"results/trials/synth_pull_3mm/{name}" in digests, name
+    assert not (first / "results" / "trials" / "synth_pull_3mm" / "reconstruction"
+                / "checkpoint.pt").exists()
     bulk = summary[(summary.trial == "tube_bulk") & (summary.roi != "whole_vessel")]
     np.testing.assert_allclose(bulk["max_median_displacement_mm"], 14.0, atol=0.02)
     for log in ("import", "cluster", "graph", "curate", "track", "metrics"):
         assert (first / "results" / "logs" / "tube_pull" / f"{log}.log").is_file()
-    dry = run_snakemake(first, "-n")
+    dry = run_snakemake(first, "-n", "--configfile", "config/fast_reconstruction.yaml")
     assert dry.returncode == 0
     assert "Nothing to be done" in dry.stdout + dry.stderr
     _check_front(first)
+    _check_reconstruction(first)
+
+
+def _check_reconstruction(wd):
+    """The real cpu-demo preset on the default study's 3 mm pull: only the reconstruction
+    and what depends on it rerun, and the issue's accuracy targets hold."""
+    dry = run_snakemake(wd, "-n")
+    assert dry.returncode == 0, dry.stderr[-3000:]
+    jobs = _job_counts(dry.stdout)
+    assert jobs.get("reconstruct") == 1, jobs
+    for upstream in ("synthesize", "ingest", "calibrate", "segment", "prepare_views",
+                     "validate_front", "oracle_trajectories", "import_trajectories"):
+        assert upstream not in jobs, jobs
+    result = run_snakemake(wd, timeout=900)
+    assert result.returncode == 0, result.stderr[-3000:]
+    row = pd.read_csv(wd / "results" / "validation" / "synth_pull_3mm.csv").iloc[0]
+    assert row["source"] == "4dgs"
+    assert row["precision_1mm"] >= 0.90
+    assert row["cd_mm"] <= 2.0
+    rois = pd.read_csv(wd / "results" / "validation" / "synth_pull_3mm_rois.csv")
+    error = (rois["scf_displacement_mm"] - rois["gt_displacement_mm"]).abs()
+    assert (error <= 0.3).all(), rois[["roi", "gt_displacement_mm", "scf_displacement_mm"]]
+    psnr = pd.read_csv(wd / "results" / "trials" / "synth_pull_3mm" / "reconstruction"
+                       / "psnr.csv")
+    assert psnr["psnr_db"].min() > 20.0
+
+
+def _job_counts(dry_run_stdout):
+    """{rule: count} from the job-stats table of a dry run."""
+    counts, in_table = {}, False
+    for line in dry_run_stdout.splitlines():
+        if line.startswith("job ") and "count" in line:
+            in_table = True
+            continue
+        if in_table:
+            parts = line.split()
+            if len(parts) == 2 and parts[1].isdigit():
+                if parts[0] == "total":
+                    break
+                counts[parts[0]] = int(parts[1])
+    return counts
 
 
 def _check_front(wd):

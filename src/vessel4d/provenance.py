@@ -52,6 +52,10 @@ STAGE_MODULES: dict[str, tuple[str, ...]] = {
                   "vessel4d.calibrate.report", "vessel4d.calibrate.stage", "vessel4d.io.stills",
                   "vessel4d.figures"),
     "views": ("vessel4d.views",),
+    "reconstruct": tuple(f"vessel4d.reconstruct.{name}" for name in (
+        "config", "deformation", "diagnostics", "gaussians", "hexplane", "init", "optim",
+        "raster", "raster_gsplat", "raster_torch", "stage", "strategy", "train")) + (
+        "vessel4d.views", "vessel4d.figures"),
     "validate_front": ("vessel4d.front_validation", "vessel4d.validation.front"),
 }
 

@@ -75,6 +75,13 @@ properties:
       resize_px: {type: [integer, "null"], minimum: 8}
       undistort: {type: boolean}
     required: [size_px, resize_px, undistort]
+  reconstruction:
+    type: object
+    additionalProperties: false
+    properties:
+      preset: {enum: [cpu-demo, paper]}
+      overrides: {type: [object, "null"]}
+    required: [preset, overrides]
   filter:
     type: object
     additionalProperties: false
@@ -167,4 +174,4 @@ properties:
       n_frames: {type: integer, minimum: 2}
       seed: {type: integer, minimum: 0}
     required: [n_frames, seed]
-required: [trials, sessions, ingest, calibration, segmentation, views, filter, cluster, graph, coherence, stress, metrics, synthetic, oracle, validation, example]
+required: [trials, sessions, ingest, calibration, segmentation, views, reconstruction, filter, cluster, graph, coherence, stress, metrics, synthetic, oracle, validation, example]

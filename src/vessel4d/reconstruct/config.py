@@ -47,6 +47,10 @@ class ReconstructionConfig:
         Weight of D-SSIM in the photometric loss (reference 4DGS: 0, L1 only).
     lambda_mask : float
         Weight of an L1 loss between rendered alpha and the mask (0: off).
+    densify_extent_from : {"cameras", "object"}
+        What the split boundary and the prune size are fractions of: the spread of the
+        camera centres (reference 3DGS) or of the initial Gaussians (the object). The
+        position learning rate always follows the cameras' spread, as the reference.
     backend : {"torch", "gsplat"}
         Rasteriser (gsplat needs CUDA).
     device : str
@@ -72,6 +76,7 @@ class ReconstructionConfig:
     bounds_padding_mm: float = 5.0
     lambda_dssim: float = 0.0
     lambda_mask: float = 0.0
+    densify_extent_from: str = "cameras"
     backend: str = "torch"
     device: str = "cpu"
     threads: int | None = None
@@ -93,6 +98,7 @@ class ReconstructionConfig:
                 object.__setattr__(self, name, cls())
             elif isinstance(value, Mapping):
                 object.__setattr__(self, name, _build(cls, value, name))
+        _check_types(self)
         checks = {
             "coarse_iterations": self.coarse_iterations >= 0,
             "fine_iterations": self.fine_iterations >= 0,
@@ -109,6 +115,9 @@ class ReconstructionConfig:
         if self.init not in ("visual-hull", "random"):
             raise InputError(f"reconstruction config: init must be 'visual-hull' or 'random', "
                              f"got {self.init!r}")
+        if self.densify_extent_from not in ("cameras", "object"):
+            raise InputError(f"reconstruction config: densify_extent_from must be 'cameras' or "
+                             f"'object', got {self.densify_extent_from!r}")
         if self.backend not in ("torch", "gsplat"):
             raise InputError(f"reconstruction config: backend must be 'torch' or 'gsplat', "
                              f"got {self.backend!r}")
@@ -133,6 +142,30 @@ class ReconstructionConfig:
                 value = _build(type(current), {**dataclasses.asdict(current), **value}, key)
             values[key] = value
         return dataclasses.replace(self, **values)
+
+
+_INTEGERS = ("coarse_iterations", "fine_iterations", "views_per_iteration", "init_points",
+             "checkpoint_every", "seed")
+_OPTIONAL_INTEGERS = ("image_px", "frames", "threads")
+_NUMBERS = ("init_voxel_mm", "bounds_padding_mm", "lambda_dssim", "lambda_mask")
+
+
+def _check_types(config: "ReconstructionConfig") -> None:
+    """Name the setting and the expected type (a config value may arrive as text)."""
+    def is_int(value):
+        return isinstance(value, int) and not isinstance(value, bool)
+
+    bad = {}
+    for name in _INTEGERS + _OPTIONAL_INTEGERS + _NUMBERS:
+        value = getattr(config, name)
+        if name in _OPTIONAL_INTEGERS and value is None:
+            continue
+        ok = is_int(value) or (name in _NUMBERS and isinstance(value, float))
+        if not ok:
+            bad[name] = value
+    if bad:
+        raise InputError(f"reconstruction config: expected numbers (integers except "
+                         f"{list(_NUMBERS)}) for {bad}")
 
 
 def _check_known(cls, values: Mapping[str, Any], where: str) -> None:
@@ -168,22 +201,34 @@ def _jsonable(value):
 PRESETS: dict[str, dict] = {
     "paper": {},
     "cpu-demo": {
-        "coarse_iterations": 300,
+        # Measured on the synthetic 3 mm pull (views 240 px; docs/reconstruction.md): at
+        # 120 px the vessel (3-4 px wide) was fitted by fat Gaussians near its axis
+        # (tracked points ~1 mm inside the wall); at the views' own size, with a longer
+        # coarse stage, splits sized on the object, a lower clone threshold (bead-sized
+        # detail covers few pixels, so its gradients are small) and a stronger mask
+        # loss, the points sit ~0.6 mm inside the wall and every bead gets a cluster.
+        "coarse_iterations": 800,
         "fine_iterations": 1200,
-        "image_px": 120,
+        "image_px": None,
         "frames": 10,
         "init_points": 6000,
-        "lambda_mask": 0.1,
+        "lambda_mask": 0.3,
+        "densify_extent_from": "object",
         "threads": 1,
         "checkpoint_every": 250,
-        "densify": {"densify_from": 100, "densify_until": 900, "densify_interval": 100,
-                    "reset_interval": 100_000, "max_gaussians": 20_000},
+        "densify": {"densify_from": 100, "densify_until": 1200, "densify_interval": 100,
+                    "grad_threshold": 5e-5, "reset_interval": 100_000, "max_gaussians": 20_000},
         # The short schedule needs a 10x grid rate, and no HexPlane regularisers: with them
         # the time planes stayed pinned at 1 (L1/smoothness gradients outweigh the tiny
         # photometric ones while the zero-initialised heads grow), so nothing moved
         # (measured on the synthetic 3 mm pull: 0.004 mm vs 2.2 mm true; without: 1.8 mm).
         "optim": {"lr_max_steps": 1200, "lr_grid_init": 1.6e-2, "lr_grid_final": 1.6e-4},
-        "deformation": {"resolution": (32, 32, 32, 10), "plane_tv_weight": 0.0,
+        # One HexPlane level (reference: 1 and 2): the grid sampling dominates an
+        # iteration on CPU; 15 % faster at the same accuracy (measured). A 5 mm unit of
+        # the position head: with 1 mm the 5 mm pull's fast-moving beads were lost
+        # (ROI R4 0.6 mm low); with 5 mm every ROI is within 0.2 mm.
+        "deformation": {"resolution": (32, 32, 32, 10), "multires": (1,),
+                        "displacement_scale_mm": 5.0, "plane_tv_weight": 0.0,
                         "time_smoothness_weight": 0.0, "l1_time_planes_weight": 0.0},
     },
 }

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from vessel4d.errors import InputError
 from vessel4d.reconstruct.hexplane import HexPlaneField
 
 
@@ -37,6 +38,7 @@ class DeformationConfig:
     defor_depth: int = 0
     deform_opacity: bool = False
     deform_color: bool = False
+    displacement_scale_mm: float = 1.0
     plane_tv_weight: float = 1e-4
     time_smoothness_weight: float = 1e-2
     l1_time_planes_weight: float = 1e-4
@@ -47,7 +49,8 @@ class DeformationConfig:
         field = HexPlaneField(bounds_min, bounds_max, resolution=self.resolution,
                               multires=self.multires, feature_dim=self.feature_dim)
         return DeformationField(field, net_width=self.net_width, defor_depth=self.defor_depth,
-                                deform_opacity=self.deform_opacity, deform_color=self.deform_color)
+                                deform_opacity=self.deform_opacity, deform_color=self.deform_color,
+                                displacement_scale_mm=self.displacement_scale_mm)
 
 
 def _head(width: int, out_dim: int) -> nn.Sequential:
@@ -76,13 +79,23 @@ class DeformationField(nn.Module):
         Also add a delta to the opacity logit (reference ``no_do=True``: off).
     deform_color : bool
         Also add a delta to the SH-DC coefficients (reference ``no_dshs=True``: off).
+    displacement_scale_mm : float
+        Length (mm) one unit of the position head's output stands for (reference: 1, the
+        scene unit). Adam moves each weight by about its learning rate per step, so the
+        displacement the head can reach in a short schedule is proportional to this:
+        with 1 mm, 1200 steps recovered the 3-5 mm pulls but only ~3 of the 14 mm bulk
+        translation (measured).
     """
 
     def __init__(self, hexplane: HexPlaneField, *, net_width: int = 64, defor_depth: int = 0,
                  deform_position: bool = True, deform_scale: bool = True,
                  deform_rotation: bool = True, deform_opacity: bool = False,
-                 deform_color: bool = False) -> None:
+                 deform_color: bool = False, displacement_scale_mm: float = 1.0) -> None:
         super().__init__()
+        if not displacement_scale_mm > 0:
+            raise InputError(f"DeformationField: displacement_scale_mm must be > 0, got "
+                             f"{displacement_scale_mm}")
+        self.displacement_scale_mm = float(displacement_scale_mm)
         self.hexplane = hexplane
         self.net_width = int(net_width)
         self.defor_depth = int(defor_depth)
@@ -147,7 +160,7 @@ class DeformationField(nn.Module):
         hidden = self.feature_mlp(self.hexplane(means, t))
         heads = self.heads
         if "position" in heads:
-            means = means + heads["position"](hidden)
+            means = means + self.displacement_scale_mm * heads["position"](hidden)
         if "scale" in heads:
             log_scales = log_scales + heads["scale"](hidden)
         if "rotation" in heads:
@@ -172,4 +185,5 @@ class DeformationField(nn.Module):
 
     def extra_repr(self) -> str:
         return (f"net_width={self.net_width}, defor_depth={self.defor_depth}, "
+                f"displacement_scale_mm={self.displacement_scale_mm}, "
                 f"deltas={[k for k, v in self.flags.items() if v]}")

@@ -74,6 +74,7 @@ def load_training_views(views: Mapping[str, np.ndarray], *, image_px: int | None
 
 def reconstruct_trial(views_path: PathLike, out: PathLike, *, preset: str = "cpu-demo",
                       overrides: Mapping[str, Any] | None = None, checkpoint_dir=None,
+                      stale_checkpoint: str = "error", keep_checkpoint: bool = True,
                       log_csv: PathLike | None = None, psnr_csv: PathLike | None = None,
                       preview_png: PathLike | None = None, progress: bool = True) -> Path:
     """Reconstruct one trial from ``views.h5`` into ``trajectories.h5``.
@@ -90,6 +91,12 @@ def reconstruct_trial(views_path: PathLike, out: PathLike, *, preset: str = "cpu
         Settings replacing the preset's (:meth:`ReconstructionConfig.replace`).
     checkpoint_dir : path-like, optional
         Resume from / checkpoint to ``checkpoint_dir/checkpoint.pt``.
+    stale_checkpoint : {"error", "restart"}
+        A checkpoint there of another configuration or other views: raise, or start
+        over (see :func:`~vessel4d.reconstruct.train.train`).
+    keep_checkpoint : bool
+        False: delete the checkpoint once ``out`` is written (it only matters while a
+        run is unfinished).
     log_csv, psnr_csv, preview_png : path-like, optional
         Training log (one row per iteration), PSNR of every view and frame of the final
         model at the training resolution, and a target | render | error grid at the
@@ -132,7 +139,8 @@ def reconstruct_trial(views_path: PathLike, out: PathLike, *, preset: str = "cpu
              "(%s), preset %s", views_path, len(data.cameras), len(frames), data.cameras[0].width,
              len(points), config.init, preset)
     result = train(data, config, init_points=points, init_colors=colors, bounds_mm=bounds,
-                   checkpoint_dir=checkpoint_dir, progress=progress)
+                   checkpoint_dir=checkpoint_dir, stale_checkpoint=stale_checkpoint,
+                   progress=progress)
 
     model, deformation = result.model, result.deformation
     all_times = normalized_times(views["time_s"])
@@ -170,4 +178,8 @@ def reconstruct_trial(views_path: PathLike, out: PathLike, *, preset: str = "cpu
         preview_grid(renders, data.images, data.names, preview_png, frame=len(frames) - 1,
                      masks=data.masks,
                      title=f"Reconstruction ({preset}): target | render | error, last frame")
+    if checkpoint_dir is not None and not keep_checkpoint:
+        from vessel4d.reconstruct.train import CHECKPOINT_FILE
+
+        Path(checkpoint_dir, CHECKPOINT_FILE).unlink(missing_ok=True)
     return Path(out)

@@ -11,6 +11,7 @@ D-SSIM and alpha-vs-mask terms), plus the HexPlane regularisers in the fine stag
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import os
 from dataclasses import dataclass, field
@@ -69,7 +70,29 @@ def scene_extent(cameras) -> float:
     """3DGS's scene scale: 1.1 x the largest distance of a camera centre from their mean (mm)."""
     centers = np.array([-np.asarray(c.R_cam_world, float).T @ np.asarray(c.t_cam_world, float)
                         for c in cameras])
-    return float(1.1 * np.linalg.norm(centers - centers.mean(axis=0), axis=1).max())
+    return _spread(centers)
+
+
+def object_extent(points) -> float:
+    """The same measure over the initial Gaussian centres (mm): the size of the object."""
+    return _spread(np.asarray(points, float))
+
+
+def _spread(points: np.ndarray) -> float:
+    return float(1.1 * np.linalg.norm(points - points.mean(axis=0), axis=1).max())
+
+
+def densify_extent(config: ReconstructionConfig, cameras, init_points) -> float:
+    """The length (mm) the densification sizes (split boundary, prune size) are fractions of.
+
+    ``config.densify_extent_from`` "cameras" is the reference's choice (:func:`scene_extent`);
+    "object" (:func:`object_extent`) suits a narrow-angle rig whose cameras stand far
+    from a small object, where the camera spread (~300 mm for a ~40 mm phantom) makes
+    the split boundary (1 %) 3 mm, larger than the vessel, so nothing ever splits.
+    """
+    if config.densify_extent_from == "object":
+        return object_extent(init_points)
+    return scene_extent(cameras)
 
 
 def ssim(a: torch.Tensor, b: torch.Tensor, *, window: int = 11, sigma: float = 1.5) -> torch.Tensor:
@@ -137,6 +160,24 @@ def _make_stage(model, deformation, config, stage, extent):
     return optimizer, DensificationStrategy(config.densify)
 
 
+def data_fingerprint(data: TrainingViews, init_points, init_colors, bounds_mm) -> str:
+    """SHA-256 of everything a run trains on besides its config (a checkpoint's key).
+
+    A checkpoint resumed on other views, cameras or initial Gaussians would silently
+    mix two problems, so it records this and :func:`train` compares it.
+    """
+    digest = hashlib.sha256()
+    arrays = [data.images, data.masks, data.times, init_points, init_colors, bounds_mm]
+    for camera in data.cameras:
+        arrays += [camera.K, camera.R_cam_world, camera.t_cam_world,
+                   [camera.width, camera.height]]
+    for array in arrays:
+        array = np.ascontiguousarray(array)
+        digest.update(f"{array.dtype.str}{array.shape}".encode())
+        digest.update(array.tobytes())
+    return digest.hexdigest()
+
+
 def _save_checkpoint(path: Path, state: dict) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     torch.save(state, tmp)
@@ -145,7 +186,8 @@ def _save_checkpoint(path: Path, state: dict) -> None:
 
 def train(data: TrainingViews, config: ReconstructionConfig, *, init_points: np.ndarray,
           init_colors: np.ndarray, bounds_mm: np.ndarray, checkpoint_dir=None,
-          stop_after: int | None = None, progress: bool = True) -> TrainResult:
+          stop_after: int | None = None, stale_checkpoint: str = "error",
+          progress: bool = True) -> TrainResult:
     """Fit the Gaussians and the deformation field to ``data``.
 
     Parameters
@@ -163,6 +205,10 @@ def train(data: TrainingViews, config: ReconstructionConfig, *, init_points: np.
     stop_after : int, optional
         Stop (after checkpointing) once this many iterations in total have run; for
         testing resumption. None: run to the end.
+    stale_checkpoint : {"error", "restart"}
+        What to do with a checkpoint of another configuration or other data
+        (:func:`data_fingerprint`): raise, or log a warning and start over (the
+        workflow's choice: an edited config must not need a manual clean-up).
     progress : bool
         tqdm progress with loss and PSNR.
 
@@ -175,6 +221,7 @@ def train(data: TrainingViews, config: ReconstructionConfig, *, init_points: np.
     device = torch.device(config.device)
     torch.manual_seed(config.seed)
     extent = scene_extent(data.cameras)
+    split_extent = densify_extent(config, data.cameras, init_points)
     images = torch.as_tensor(data.images, dtype=torch.float32, device=device)
     masks = torch.as_tensor(data.masks, dtype=torch.float32, device=device)
     n_views, n_frames = images.shape[:2]
@@ -190,11 +237,24 @@ def train(data: TrainingViews, config: ReconstructionConfig, *, init_points: np.
     stage_index, iteration = 0, 0
     ckpt = None if checkpoint_dir is None else Path(checkpoint_dir) / CHECKPOINT_FILE
     optimizer, strategy = _make_stage(model, deformation, config, STAGES[0], extent)
+    if stale_checkpoint not in ("error", "restart"):
+        raise InputError(f"stale_checkpoint must be 'error' or 'restart', got {stale_checkpoint!r}")
+    fingerprint = None if ckpt is None else data_fingerprint(data, init_points, init_colors,
+                                                             bounds_mm)
+    state = None
     if ckpt is not None and ckpt.is_file():
         state = torch.load(ckpt, map_location=device, weights_only=True)
-        if state["config"] != config.as_dict():
-            raise InputError(f"{ckpt}: checkpoint of a different configuration; delete it to "
-                             f"start over")
+        stale = [what for what, same in (("configuration", state["config"] == config.as_dict()),
+                                          ("training data", state.get("data") == fingerprint))
+                 if not same]
+        if stale and stale_checkpoint == "error":
+            raise InputError(f"{ckpt}: checkpoint of a different {' and '.join(stale)}; delete "
+                             f"it to start over")
+        if stale:
+            log.warning("%s: checkpoint of a different %s: starting over", ckpt,
+                        " and ".join(stale))
+            state = None
+    if state is not None:
         model.load_state_dict(state["model"])
         deformation.load_state_dict(state["deformation"])
         stage_index, iteration = int(state["stage_index"]), int(state["iteration"])
@@ -250,7 +310,7 @@ def train(data: TrainingViews, config: ReconstructionConfig, *, init_points: np.
                         strategy.accumulate(grad, out.radii > 0, camera.width, camera.height,
                                             out.radii, loss_views=len(renders))
                 optimizer.step()
-                report = strategy.step(model, optimizer, iteration, scene_extent=extent)
+                report = strategy.step(model, optimizer, iteration, scene_extent=split_extent)
                 l1_mean = l1_sum / len(renders)
                 record = {"stage": stage, "iteration": iteration, "loss": float(loss.detach()),
                           "l1": l1_mean, "num_gaussians": model.num_gaussians,
@@ -261,10 +321,15 @@ def train(data: TrainingViews, config: ReconstructionConfig, *, init_points: np.
                 bar.set_postfix(stage=stage, loss=f"{record['loss']:.4f}", n=model.num_gaussians)
                 run_count += 1
                 last = iteration == totals[stage]
+                if not progress and (iteration % config.checkpoint_every == 0 or last):
+                    # Without a bar (workflow jobs), the log shows where a long run is.
+                    log.info("reconstruct: %s iteration %d/%d, loss %.5f, %d Gaussians", stage,
+                             iteration, totals[stage], record["loss"], model.num_gaussians)
                 if ckpt is not None and (iteration % config.checkpoint_every == 0 or last):
                     next_stage, next_iter = (stage_index + 1, 0) if last else (stage_index, iteration)
                     _save_checkpoint(ckpt, {
-                        "config": config.as_dict(), "model": model.state_dict(),
+                        "config": config.as_dict(), "data": fingerprint,
+                        "model": model.state_dict(),
                         "deformation": deformation.state_dict(),
                         "optimizer": (optimizer.state_dict() if not last else None),
                         "strategy": (strategy.state_dict() if not last else None),
