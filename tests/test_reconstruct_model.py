@@ -20,7 +20,8 @@ from vessel4d.reconstruct.gaussians import (  # noqa: E402
     knn_scale,
     quaternion_to_matrix,
 )
-from vessel4d.reconstruct.hexplane import PLANE_AXES, HexPlaneField, sample_plane  # noqa: E402
+from vessel4d.reconstruct.hexplane import (PLANE_AXES, TIME_PLANES, HexPlaneField,  # noqa: E402
+                                           sample_plane)
 from vessel4d.reconstruct.optim import (  # noqa: E402
     ExponentialDecay,
     OptimConfig,
@@ -255,6 +256,25 @@ def test_regularisers_zero_for_constant_and_match_formula():
         + 5 * float(field.l1_time_planes()),
         rtol=1e-6,
     )
+
+
+def test_cumulative_time_planes_hold_the_last_fitted_value():
+    torch.manual_seed(0)
+    plain = small_field(multires=(1,))
+    torch.manual_seed(0)
+    cumulative = small_field(multires=(1,), cumulative_time=True)
+    xyz = torch.tensor([[1.0, 2.0, 3.0], [-5.0, 7.0, 20.0]])
+    for t in (0.0, 0.45, 1.0):      # identical fields at initialisation
+        torch.testing.assert_close(cumulative(xyz, t), plain(xyz, t))
+    i = TIME_PLANES[0]
+    with torch.no_grad():
+        cumulative.levels[0][i][:, :, 1] += 0.5      # an increment at time cell 1 ...
+    plane = cumulative.plane(0, i)
+    # ... shows in cell 1 and every later cell (cumsum along t), not in cell 0.
+    torch.testing.assert_close(plane[:, :, 0], torch.ones_like(plane[:, :, 0]))
+    torch.testing.assert_close(plane[:, :, 1:], torch.full_like(plane[:, :, 1:], 1.5))
+    # Mean of |1 - w| over that plane: 3 of its 4 time rows are 1.5; the others are 1.
+    assert float(cumulative.l1_time_planes()) == pytest.approx(0.5 * 3 / 4, rel=1e-6)
 
 
 # ------------------------------------------------------------------------------- deformation

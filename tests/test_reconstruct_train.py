@@ -155,6 +155,21 @@ def test_stale_checkpoint_of_other_data_is_refused_or_restarted(problem, tmp_pat
         assert torch.equal(pf[key], pr[key]), key
 
 
+def test_time_ramp_opens_the_frames_in_order():
+    from vessel4d.reconstruct.train import frames_open
+
+    times = np.array([0.0, 0.25, 0.5, 0.75, 1.0])
+    # The window reaches time i / 50 at iteration i, all frames from iteration 50 of 100.
+    assert [frames_open(times, it, 100, 0.5) for it in (1, 12, 13, 25, 37, 38, 50, 99)] == \
+        [1, 1, 2, 3, 3, 4, 5, 5]
+    assert all(frames_open(times, it, 100, 0.0) == 5 for it in (1, 50, 100))
+    assert frames_open(times, 100, 100, 1.0) == 5
+    from vessel4d.errors import InputError
+
+    with pytest.raises(InputError, match="time_ramp"):
+        _small_config(time_ramp=1.5)
+
+
 def test_densify_extent_follows_the_object_or_the_cameras(problem):
     from vessel4d.reconstruct.train import densify_extent, object_extent
 

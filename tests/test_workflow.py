@@ -21,22 +21,20 @@ def _digests(root):
             if p.is_file() and p.suffix in (".h5", ".csv", ".npy", ".png", ".yaml")}
 
 
-# A reconstruction schedule of seconds for the determinism and wiring checks; the real
+# A reconstruction schedule of ~45 s (enough bead clusters for every ROI) for the
+# determinism and wiring checks; the real
 # cpu-demo preset runs once, at the end of the default-study test.
 FAST_RECONSTRUCTION = """\
 reconstruction:
   preset: cpu-demo
   overrides:
-    coarse_iterations: 30
-    fine_iterations: 30
-    image_px: 120
+    coarse_iterations: 600
+    fine_iterations: 40
     frames: 4
-    init_points: 1500
-    checkpoint_every: 20
-    densify: {densify_from: 10, densify_until: 30, densify_interval: 10}
-    optim: {lr_max_steps: 30}
+    checkpoint_every: 50
+    densify: {densify_from: 20, densify_until: 600, densify_interval: 20}
+    optim: {lr_max_steps: 40}
 """
-
 
 def test_default_study_runs_deterministically_and_reruns_nothing(tmp_path):
     first = copy_workflow(tmp_path / "a")

@@ -43,6 +43,10 @@ class ReconstructionConfig:
     bounds_padding_mm : float
         Margin around the initial points of the deformation field's box (moving
         Gaussians must stay inside it).
+    time_ramp : float
+        Fine stage: fraction of its iterations over which the frames it draws from widen
+        from the first to all (0: all from the start, as the reference); see
+        :func:`~vessel4d.reconstruct.train.frames_open`.
     lambda_dssim : float
         Weight of D-SSIM in the photometric loss (reference 4DGS: 0, L1 only).
     lambda_mask : float
@@ -74,6 +78,7 @@ class ReconstructionConfig:
     init_points: int = 20_000
     init_voxel_mm: float = 0.5
     bounds_padding_mm: float = 5.0
+    time_ramp: float = 0.0
     lambda_dssim: float = 0.0
     lambda_mask: float = 0.0
     densify_extent_from: str = "cameras"
@@ -107,6 +112,7 @@ class ReconstructionConfig:
             "checkpoint_every": self.checkpoint_every >= 1,
             "lambda_dssim": 0.0 <= self.lambda_dssim <= 1.0,
             "lambda_mask": self.lambda_mask >= 0.0,
+            "time_ramp": 0.0 <= self.time_ramp <= 1.0,
         }
         bad = [name for name, ok in checks.items() if not ok]
         if bad:
@@ -147,7 +153,8 @@ class ReconstructionConfig:
 _INTEGERS = ("coarse_iterations", "fine_iterations", "views_per_iteration", "init_points",
              "checkpoint_every", "seed")
 _OPTIONAL_INTEGERS = ("image_px", "frames", "threads")
-_NUMBERS = ("init_voxel_mm", "bounds_padding_mm", "lambda_dssim", "lambda_mask")
+_NUMBERS = ("init_voxel_mm", "bounds_padding_mm", "lambda_dssim", "lambda_mask",
+            "time_ramp")
 
 
 def _check_types(config: "ReconstructionConfig") -> None:

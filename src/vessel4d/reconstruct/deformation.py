@@ -39,6 +39,7 @@ class DeformationConfig:
     deform_opacity: bool = False
     deform_color: bool = False
     displacement_scale_mm: float = 1.0
+    cumulative_time: bool = False
     plane_tv_weight: float = 1e-4
     time_smoothness_weight: float = 1e-2
     l1_time_planes_weight: float = 1e-4
@@ -47,7 +48,8 @@ class DeformationConfig:
     def build(self, bounds_min: Sequence[float], bounds_max: Sequence[float]) -> "DeformationField":
         """A fresh (identity) :class:`DeformationField` over the box bounds_min..bounds_max (mm)."""
         field = HexPlaneField(bounds_min, bounds_max, resolution=self.resolution,
-                              multires=self.multires, feature_dim=self.feature_dim)
+                              multires=self.multires, feature_dim=self.feature_dim,
+                              cumulative_time=self.cumulative_time)
         return DeformationField(field, net_width=self.net_width, defor_depth=self.defor_depth,
                                 deform_opacity=self.deform_opacity, deform_color=self.deform_color,
                                 displacement_scale_mm=self.displacement_scale_mm)

@@ -84,11 +84,18 @@ class HexPlaneField(nn.Module):
     init_range : (float, float)
         Uniform range for the spatial planes (reference 0.1 .. 0.5). Time planes start at 1,
         the multiplicative identity, so the field is time-independent at initialisation.
+    cumulative_time : bool
+        Store each time plane as increments along t (the plane is their cumulative sum;
+        reference: False, the plane itself). A time cell no frame has reached yet then
+        holds the value of the last one fitted instead of the identity, so with
+        progressively opened frames (``time_ramp``) a new frame starts at the motion
+        already found rather than at rest.
     """
 
     def __init__(self, bounds_min: Sequence[float], bounds_max: Sequence[float], *,
                  resolution: Sequence[int] = (64, 64, 64, 25), multires: Sequence[int] = (1, 2),
-                 feature_dim: int = 32, init_range: tuple[float, float] = (0.1, 0.5)) -> None:
+                 feature_dim: int = 32, init_range: tuple[float, float] = (0.1, 0.5),
+                 cumulative_time: bool = False) -> None:
         super().__init__()
         lo = torch.as_tensor(bounds_min, dtype=torch.float32).reshape(-1)
         hi = torch.as_tensor(bounds_max, dtype=torch.float32).reshape(-1)
@@ -109,18 +116,31 @@ class HexPlaneField(nn.Module):
         self.resolution = resolution
         self.multires = multires
         self.feature_dim = int(feature_dim)
+        self.cumulative_time = bool(cumulative_time)
         self.levels = nn.ModuleList()
         for mult in multires:
             res = [r * mult for r in resolution[:3]] + [resolution[3]]
             planes = nn.ParameterList()
             for a, b in PLANE_AXES:
                 grid = torch.empty(1, self.feature_dim, res[b], res[a])
-                if b == 3:
+                if b == 3 and self.cumulative_time:
+                    nn.init.zeros_(grid)
+                    with torch.no_grad():
+                        grid[:, :, 0] = 1.0     # increments summing to 1 at every t
+                elif b == 3:
                     nn.init.ones_(grid)
                 else:
                     nn.init.uniform_(grid, a=init_range[0], b=init_range[1])
                 planes.append(nn.Parameter(grid))
             self.levels.append(planes)
+
+    def plane(self, level: int, index: int) -> torch.Tensor:
+        """Plane ``index`` (``PLANE_AXES`` order) of ``level`` as sampled: a time plane stored
+        as increments is returned as their cumulative sum along t."""
+        plane = self.levels[level][index]
+        if self.cumulative_time and index in TIME_PLANES:
+            return torch.cumsum(plane, dim=-2)
+        return plane
 
     @property
     def output_dim(self) -> int:
@@ -149,10 +169,10 @@ class HexPlaneField(nn.Module):
         """
         coords = self.normalize(xyz, t)
         outputs = []
-        for planes in self.levels:
+        for level in range(len(self.levels)):
             product = None
-            for (a, b), plane in zip(PLANE_AXES, planes):
-                sample = sample_plane(plane, coords[:, (a, b)])
+            for index, (a, b) in enumerate(PLANE_AXES):
+                sample = sample_plane(self.plane(level, index), coords[:, (a, b)])
                 product = sample if product is None else product * sample
             outputs.append(product)
         return torch.cat(outputs, dim=1)
@@ -180,12 +200,13 @@ class HexPlaneField(nn.Module):
 
     def time_smoothness(self) -> torch.Tensor:
         """Mean squared second difference along t of the xt, yt, zt planes, summed (all levels)."""
-        return sum(second_difference_smoothness(planes[i]) for planes in self.levels
-                   for i in TIME_PLANES)
+        return sum(second_difference_smoothness(self.plane(level, i))
+                   for level in range(len(self.levels)) for i in TIME_PLANES)
 
     def l1_time_planes(self) -> torch.Tensor:
         """Mean |1 - w| of the xt, yt, zt planes (distance from the static identity), summed."""
-        return sum((1.0 - planes[i]).abs().mean() for planes in self.levels for i in TIME_PLANES)
+        return sum((1.0 - self.plane(level, i)).abs().mean()
+                   for level in range(len(self.levels)) for i in TIME_PLANES)
 
     def regularization(self, *, plane_tv_weight: float = 1e-4,
                        time_smoothness_weight: float = 1e-2, l1_time_planes_weight: float = 1e-4,
@@ -197,4 +218,4 @@ class HexPlaneField(nn.Module):
 
     def extra_repr(self) -> str:
         return (f"resolution={self.resolution}, multires={self.multires}, "
-                f"feature_dim={self.feature_dim}")
+                f"feature_dim={self.feature_dim}, cumulative_time={self.cumulative_time}")

@@ -160,6 +160,29 @@ def _make_stage(model, deformation, config, stage, extent):
     return optimizer, DensificationStrategy(config.densify)
 
 
+def frames_open(times: np.ndarray, iteration: int, iterations: int, ramp: float) -> int:
+    """How many of the (sorted) training frames the fine stage may draw from at ``iteration``.
+
+    With ``ramp`` > 0 the time window widens linearly from the first frame to all of
+    them over the first ``ramp`` fraction of the ``iterations``, so a motion larger than
+    the vessel is wide (the 14 mm bulk control moves ~40 px; a vessel is ~8 px) is
+    followed frame by frame instead of being sought where the rendered and target
+    silhouettes no longer overlap (no gradient). Pair it with cumulative time planes
+    (:class:`~vessel4d.reconstruct.hexplane.HexPlaneField`). ``ramp`` 0 (the reference)
+    draws from every frame from the start.
+
+    Returns
+    -------
+    int
+        ``n``: frames ``0 .. n - 1`` may be drawn (at least 1, at most ``len(times)``).
+    """
+    times = np.asarray(times, dtype=float)
+    if ramp <= 0:
+        return len(times)
+    reach = times[0] + (times[-1] - times[0]) * min(1.0, iteration / (ramp * iterations))
+    return max(1, int(np.searchsorted(times, reach, side="right")))
+
+
 def data_fingerprint(data: TrainingViews, init_points, init_colors, bounds_mm) -> str:
     """SHA-256 of everything a run trains on besides its config (a checkpoint's key).
 
@@ -280,7 +303,9 @@ def train(data: TrainingViews, config: ReconstructionConfig, *, init_points: np.
             while iteration < totals[stage]:
                 iteration += 1
                 step_schedule(optimizer, iteration)
-                frame = 0 if static else int(torch.randint(n_frames, (1,), generator=generator))
+                frame = 0 if static else int(torch.randint(
+                    frames_open(data.times, iteration, totals[stage], config.time_ramp), (1,),
+                    generator=generator))
                 chosen = torch.randperm(n_views, generator=generator)[:config.views_per_iteration]
                 t = float(data.times[frame])
                 loss = torch.zeros((), device=device)
