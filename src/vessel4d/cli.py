@@ -284,7 +284,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_views)
 
     p = sub.add_parser("reconstruct", help="4DGS reconstruction of views.h5 into trajectories.h5 "
-                                          "(accuracy targets not yet demonstrated)")
+                                          "(accuracy: docs/reconstruction.md)")
     p.add_argument("views")
     p.add_argument("--preset", choices=("cpu-demo", "paper"), default="cpu-demo")
     p.add_argument("--set", help='JSON overrides, e.g. \'{"fine_iterations": 3000}\'')

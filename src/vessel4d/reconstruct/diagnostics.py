@@ -63,6 +63,15 @@ def psnr(pred, target, mask=None) -> float:
     return float("inf") if mse == 0.0 else float(10.0 * math.log10(1.0 / mse))
 
 
+def _view_stacks(renders, targets, where: str) -> tuple[np.ndarray, np.ndarray]:
+    """``renders`` and ``targets`` as arrays of the same (view, frame, height, width, rgb) shape."""
+    r, g = np.asarray(renders), np.asarray(targets)
+    if r.ndim != 5 or r.shape != g.shape:
+        raise InputError(f"{where}: renders {r.shape} and targets {g.shape} must both be "
+                         f"(view, frame, height, width, rgb)")
+    return r, g
+
+
 def psnr_table(renders, targets, masks=None, *, view_names=None):
     """PSNR of every view and frame as a tidy table.
 
@@ -83,11 +92,7 @@ def psnr_table(renders, targets, masks=None, *, view_names=None):
     """
     import pandas as pd
 
-    r = np.asarray(renders)
-    g = np.asarray(targets)
-    if r.ndim != 5 or r.shape != g.shape:
-        raise InputError(f"psnr_table: renders {r.shape} and targets {g.shape} must both be "
-                         f"(view, frame, height, width, rgb)")
+    r, g = _view_stacks(renders, targets, "psnr_table")
     n_views, n_frames = r.shape[:2]
     if masks is not None and np.shape(masks) != r.shape[:4]:
         raise InputError(f"psnr_table: masks have shape {np.shape(masks)}, expected {r.shape[:4]}")
@@ -134,11 +139,7 @@ def preview_grid(renders, targets, names, path, *, frame: int = 0, title: str = 
 
     from vessel4d.figures import pyplot, save_png
 
-    r = np.asarray(renders)
-    g = np.asarray(targets)
-    if r.ndim != 5 or r.shape != g.shape:
-        raise InputError(f"preview_grid: renders {r.shape} and targets {g.shape} must both be "
-                         f"(view, frame, height, width, rgb)")
+    r, g = _view_stacks(renders, targets, "preview_grid")
     n_views, n_frames = r.shape[:2]
     if len(names) != n_views:
         raise InputError(f"preview_grid: {len(names)} names for {n_views} views")

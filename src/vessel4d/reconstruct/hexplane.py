@@ -124,9 +124,8 @@ class HexPlaneField(nn.Module):
             for a, b in PLANE_AXES:
                 grid = torch.empty(1, self.feature_dim, res[b], res[a])
                 if b == 3 and self.cumulative_time:
-                    nn.init.zeros_(grid)
-                    with torch.no_grad():
-                        grid[:, :, 0] = 1.0     # increments summing to 1 at every t
+                    grid.zero_()
+                    grid[:, :, 0] = 1.0     # increments summing to 1 at every t
                 elif b == 3:
                     nn.init.ones_(grid)
                 else:

@@ -113,7 +113,7 @@ def reconstruct_trial(views_path: PathLike, out: PathLike, *, preset: str = "cpu
     from vessel4d.reconstruct.diagnostics import preview_grid, psnr_table, trajectories_data
     from vessel4d.reconstruct.init import visual_hull_points, random_volume_points, \
         view_frustum_bounds
-    from vessel4d.reconstruct.train import render_frame, train
+    from vessel4d.reconstruct.train import CHECKPOINT_FILE, render_frame, train
 
     config = preset_config(preset, overrides)
     views = read_artifact(views_path, "views")
@@ -179,7 +179,5 @@ def reconstruct_trial(views_path: PathLike, out: PathLike, *, preset: str = "cpu
                      masks=data.masks,
                      title=f"Reconstruction ({preset}): target | render | error, last frame")
     if checkpoint_dir is not None and not keep_checkpoint:
-        from vessel4d.reconstruct.train import CHECKPOINT_FILE
-
         Path(checkpoint_dir, CHECKPOINT_FILE).unlink(missing_ok=True)
     return Path(out)

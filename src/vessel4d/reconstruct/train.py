@@ -239,6 +239,8 @@ def train(data: TrainingViews, config: ReconstructionConfig, *, init_points: np.
     -------
     TrainResult
     """
+    if stale_checkpoint not in ("error", "restart"):
+        raise InputError(f"stale_checkpoint must be 'error' or 'restart', got {stale_checkpoint!r}")
     if config.threads is not None:
         torch.set_num_threads(int(config.threads))
     device = torch.device(config.device)
@@ -247,7 +249,7 @@ def train(data: TrainingViews, config: ReconstructionConfig, *, init_points: np.
     split_extent = densify_extent(config, data.cameras, init_points)
     images = torch.as_tensor(data.images, dtype=torch.float32, device=device)
     masks = torch.as_tensor(data.masks, dtype=torch.float32, device=device)
-    n_views, n_frames = images.shape[:2]
+    n_views = images.shape[0]
     if config.views_per_iteration > n_views:
         raise InputError(f"views_per_iteration={config.views_per_iteration} but only {n_views} "
                          f"views")
@@ -260,8 +262,6 @@ def train(data: TrainingViews, config: ReconstructionConfig, *, init_points: np.
     stage_index, iteration = 0, 0
     ckpt = None if checkpoint_dir is None else Path(checkpoint_dir) / CHECKPOINT_FILE
     optimizer, strategy = _make_stage(model, deformation, config, STAGES[0], extent)
-    if stale_checkpoint not in ("error", "restart"):
-        raise InputError(f"stale_checkpoint must be 'error' or 'restart', got {stale_checkpoint!r}")
     fingerprint = None if ckpt is None else data_fingerprint(data, init_points, init_colors,
                                                              bounds_mm)
     state = None
