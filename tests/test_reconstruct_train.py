@@ -273,3 +273,27 @@ def test_reconstruct_stage_writes_trajectories_and_diagnostics(problem, tmp_path
     assert len(psnr) == 3 * N_FRAMES and np.isfinite(psnr["psnr_db"]).all()
     assert len(pd.read_csv(tmp_path / "log.csv")) == 12
     assert (tmp_path / "preview.png").stat().st_size > 1000
+
+
+def test_reconstruct_stage_adds_the_rigid_pre_registration(problem, tmp_path):
+    from vessel4d.errors import InputError
+
+    # The problem's scene translates rigidly by SHIFT_MM: with no fine iterations the
+    # exported motion is exactly the registered translation, which must match it.
+    data, *_ = problem
+    views = tmp_path / "views.h5"
+    _write_views(views, data.cameras, data.images, data.masks)
+    out = tmp_path / "trajectories.h5"
+    reconstruct_trial(views, out, preset="paper", overrides={
+        "coarse_iterations": 2, "fine_iterations": 0, "init_points": 300, "threads": 1,
+        "init_voxel_mm": 0.25, "global_motion": "translation",
+        "deformation": {"resolution": (8, 8, 8, 3)}}, progress=False)
+    traj = read_artifact(out, "trajectories")
+    found = np.array(traj.params["global_translation_mm"])
+    assert found.shape == (N_FRAMES, 3)
+    np.testing.assert_allclose(found, np.linspace(0, 1, N_FRAMES)[:, None] * SHIFT_MM, atol=0.1)
+    motion = traj["positions"][-1] - traj["positions"][0]
+    np.testing.assert_allclose(motion, np.broadcast_to(found[-1], motion.shape), atol=1e-4)
+    with pytest.raises(InputError, match="global_motion"):
+        preset_config("paper", {"global_motion": "rigid"})
+    assert preset_config("cpu-demo").global_motion == "translation"

@@ -2,9 +2,12 @@
 
 For a canonical Gaussian (centre x, log-scales s, quaternion q) at time t in [0, 1]:
 
-    h = MLP(HexPlane(x, t));   x_t = x + D_x(h);   s_t = s + D_s(h);   q_t = q + D_q(h)
+    h = MLP(HexPlane(x, t));   x_t = x + D_x(h) + T(t);   s_t = s + D_s(h);   q_t = q + D_q(h)
 
-(optionally opacity logit and SH-DC colour deltas). Each head is ReLU-Linear-ReLU-Linear as
+(optionally opacity logit and SH-DC colour deltas). ``T(t)`` is an optional fixed rigid
+translation of the whole object, piecewise linear in time through per-frame values
+estimated before training (:mod:`vessel4d.reconstruct.registration`; not in the
+reference, 0 unless set). Each head is ReLU-Linear-ReLU-Linear as
 the reference. Unlike the reference (Xavier initialisation everywhere), the last Linear of each
 head is zero-initialised, so the field is exactly the identity at initialisation and the fine
 stage starts from the coarse (static) solution.
@@ -15,6 +18,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -116,6 +120,42 @@ class DeformationField(nn.Module):
                                     for key, on in self.flags.items() if on})
         for head in self.heads.values():
             nn.init.xavier_uniform_(head[1].weight)
+        # Buffers (saved in checkpoints, not optimised); empty: no global translation.
+        self.register_buffer("global_times", torch.zeros(0))
+        self.register_buffer("global_translation_mm", torch.zeros(0, 3))
+
+    def set_global_translation(self, times, translations_mm) -> None:
+        """Add the rigid translation ``T(t)`` to every position (see the module docstring).
+
+        Parameters
+        ----------
+        times : array_like, shape (K,)
+            Increasing normalised times of the knots (K >= 2).
+        translations_mm : array_like, shape (K, 3)
+            ``T`` at each knot (mm); linear in between, constant outside.
+        """
+        times = torch.as_tensor(np.asarray(times, dtype=np.float32))
+        translations = torch.as_tensor(np.asarray(translations_mm, dtype=np.float32))
+        if (times.ndim != 1 or len(times) < 2 or translations.shape != (len(times), 3)
+                or not bool(torch.all(times[1:] > times[:-1]))):
+            raise InputError(f"global translation: expected K >= 2 increasing times and (K, 3) "
+                             f"translations, got {tuple(times.shape)} and "
+                             f"{tuple(translations.shape)}")
+        device = self.global_times.device
+        self.global_times = times.to(device)
+        self.global_translation_mm = translations.to(device)
+
+    def global_translation(self, t) -> torch.Tensor | None:
+        """``T(t)`` (mm), shape (3,) for a scalar ``t`` or (N, 3); None when not set."""
+        knots = self.global_times
+        if len(knots) == 0:
+            return None
+        t = torch.as_tensor(t, dtype=knots.dtype, device=knots.device).clamp(knots[0], knots[-1])
+        upper = torch.searchsorted(knots, t.reshape(-1)).clamp(1, len(knots) - 1)
+        lower = upper - 1
+        w = ((t.reshape(-1) - knots[lower]) / (knots[upper] - knots[lower]))[:, None]
+        values = (1 - w) * self.global_translation_mm[lower] + w * self.global_translation_mm[upper]
+        return values[0] if t.ndim == 0 else values
 
     # The optimiser gives the grid and the MLP different learning rates (reference).
     def mlp_parameters(self) -> list[nn.Parameter]:
@@ -163,6 +203,9 @@ class DeformationField(nn.Module):
         heads = self.heads
         if "position" in heads:
             means = means + self.displacement_scale_mm * heads["position"](hidden)
+        shift = self.global_translation(t)
+        if shift is not None:
+            means = means + shift.to(means.dtype)
         if "scale" in heads:
             log_scales = log_scales + heads["scale"](hidden)
         if "rotation" in heads:

@@ -113,6 +113,7 @@ def reconstruct_trial(views_path: PathLike, out: PathLike, *, preset: str = "cpu
     from vessel4d.reconstruct.diagnostics import preview_grid, psnr_table, trajectories_data
     from vessel4d.reconstruct.init import visual_hull_points, random_volume_points, \
         view_frustum_bounds
+    from vessel4d.reconstruct.registration import silhouette_translations
     from vessel4d.reconstruct.train import CHECKPOINT_FILE, render_frame, train
 
     config = preset_config(preset, overrides)
@@ -123,24 +124,39 @@ def reconstruct_trial(views_path: PathLike, out: PathLike, *, preset: str = "cpu
     K = np.stack([np.asarray(c.K, float) for c in data.cameras])
     R, t = views["R_cam_world"], views["t_cam_world"]
     size = np.array([[c.width, c.height] for c in data.cameras])
-    if config.init == "visual-hull":
-        points, colors = visual_hull_points(
+    hull_points = None
+    if config.init == "visual-hull" or config.global_motion == "translation":
+        hull_points, hull_colors = visual_hull_points(
             data.masks[:, 0], K, R, t, size, images=(data.images[:, 0] * 255).astype(np.uint8),
             voxel_mm=config.init_voxel_mm, n_points=config.init_points, seed=config.seed)
+        if len(hull_points) == 0:
+            raise InputError(f"{views_path}: the visual hull of frame 0 is empty (masks "
+                             f"disagree between views?); try init='random' and "
+                             f"global_motion='none'")
+    if config.init == "visual-hull":
+        points, colors = hull_points, hull_colors
     else:
         points, colors = random_volume_points(view_frustum_bounds(K, R, t, size),
                                               config.init_points, seed=config.seed)
-    if len(points) == 0:
-        raise InputError(f"{views_path}: the visual hull of frame 0 is empty (masks disagree "
-                         f"between views?); try init='random'")
     bounds = np.stack([points.min(axis=0) - config.bounds_padding_mm,
                        points.max(axis=0) + config.bounds_padding_mm])
+    translations = None
+    motion_params = {}
+    if config.global_motion == "translation":
+        translations, residual = silhouette_translations(
+            data.masks, K, R, t, hull_points, truncation_px=config.global_motion_truncation_px)
+        log.info("reconstruct: rigid translation of the last training frame %s mm "
+                 "(|T| %.3f mm), silhouette residual max %.2f px",
+                 np.round(translations[-1], 3).tolist(), np.linalg.norm(translations[-1]),
+                 residual.max())
+        motion_params = {"global_translation_mm": np.round(translations, 4).tolist(),
+                         "global_translation_residual_px": np.round(residual, 4).tolist()}
     log.info("reconstruct %s: %d views x %d training frames at %d px, %d initial Gaussians "
              "(%s), preset %s", views_path, len(data.cameras), len(frames), data.cameras[0].width,
              len(points), config.init, preset)
     result = train(data, config, init_points=points, init_colors=colors, bounds_mm=bounds,
-                   checkpoint_dir=checkpoint_dir, stale_checkpoint=stale_checkpoint,
-                   progress=progress)
+                   global_translation_mm=translations, checkpoint_dir=checkpoint_dir,
+                   stale_checkpoint=stale_checkpoint, progress=progress)
 
     model, deformation = result.model, result.deformation
     all_times = normalized_times(views["time_s"])
@@ -162,7 +178,7 @@ def reconstruct_trial(views_path: PathLike, out: PathLike, *, preset: str = "cpu
                                  for time in data.times] for cam in data.cameras])
     write_artifact(out, "trajectories", data_out,
                    params={"preset": preset, "config": config.as_dict(),
-                           "training_frames": frames.tolist()},
+                           "training_frames": frames.tolist(), **motion_params},
                    inputs={"views": views_path}, attrs={"source_format": "vessel4d-4dgs"})
     if log_csv is not None:
         with atomic_path(log_csv) as tmp:

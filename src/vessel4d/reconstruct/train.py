@@ -183,7 +183,8 @@ def frames_open(times: np.ndarray, iteration: int, iterations: int, ramp: float)
     return max(1, int(np.searchsorted(times, reach, side="right")))
 
 
-def data_fingerprint(data: TrainingViews, init_points, init_colors, bounds_mm) -> str:
+def data_fingerprint(data: TrainingViews, init_points, init_colors, bounds_mm,
+                     global_translation_mm=None) -> str:
     """SHA-256 of everything a run trains on besides its config (a checkpoint's key).
 
     A checkpoint resumed on other views, cameras or initial Gaussians would silently
@@ -191,6 +192,8 @@ def data_fingerprint(data: TrainingViews, init_points, init_colors, bounds_mm) -
     """
     digest = hashlib.sha256()
     arrays = [data.images, data.masks, data.times, init_points, init_colors, bounds_mm]
+    if global_translation_mm is not None:
+        arrays.append(np.asarray(global_translation_mm, dtype=np.float64))
     for camera in data.cameras:
         arrays += [camera.K, camera.R_cam_world, camera.t_cam_world,
                    [camera.width, camera.height]]
@@ -208,7 +211,8 @@ def _save_checkpoint(path: Path, state: dict) -> None:
 
 
 def train(data: TrainingViews, config: ReconstructionConfig, *, init_points: np.ndarray,
-          init_colors: np.ndarray, bounds_mm: np.ndarray, checkpoint_dir=None,
+          init_colors: np.ndarray, bounds_mm: np.ndarray,
+          global_translation_mm: np.ndarray | None = None, checkpoint_dir=None,
           stop_after: int | None = None, stale_checkpoint: str = "error",
           progress: bool = True) -> TrainResult:
     """Fit the Gaussians and the deformation field to ``data``.
@@ -223,6 +227,9 @@ def train(data: TrainingViews, config: ReconstructionConfig, *, init_points: np.
         Their colours in [0, 1].
     bounds_mm : ndarray, shape (2, 3)
         Box of the deformation field (mm).
+    global_translation_mm : ndarray, shape (F, 3), optional
+        Rigid translation of the object at each training frame (mm), added to the
+        learnt displacement (:meth:`DeformationField.set_global_translation`); None: none.
     checkpoint_dir : path-like, optional
         Folder of ``checkpoint.pt``; an existing checkpoint there is resumed.
     stop_after : int, optional
@@ -257,13 +264,18 @@ def train(data: TrainingViews, config: ReconstructionConfig, *, init_points: np.
     model = GaussianModel.from_points(np.asarray(init_points, np.float32),
                                       np.asarray(init_colors, np.float32)).to(device)
     deformation = config.deformation.build(bounds_mm[0], bounds_mm[1]).to(device)
+    if global_translation_mm is not None:
+        if np.shape(global_translation_mm) != (len(data.times), 3):
+            raise InputError(f"global_translation_mm must be (frames, 3) = "
+                             f"({len(data.times)}, 3), got {np.shape(global_translation_mm)}")
+        deformation.set_global_translation(data.times, global_translation_mm)
     generator = torch.Generator().manual_seed(config.seed)
     history: list[dict] = []
     stage_index, iteration = 0, 0
     ckpt = None if checkpoint_dir is None else Path(checkpoint_dir) / CHECKPOINT_FILE
     optimizer, strategy = _make_stage(model, deformation, config, STAGES[0], extent)
     fingerprint = None if ckpt is None else data_fingerprint(data, init_points, init_colors,
-                                                             bounds_mm)
+                                                             bounds_mm, global_translation_mm)
     state = None
     if ckpt is not None and ckpt.is_file():
         state = torch.load(ckpt, map_location=device, weights_only=True)
