@@ -78,3 +78,13 @@ def test_oracle_validation_shows_the_analysis_adds_little_error(oracle_run):
     assert abs(row["displacement_error_mm"]) < 0.05
     np.testing.assert_allclose(rois["scf_displacement_mm"], rois["gt_displacement_mm"], atol=0.1)
     assert list(rois["roi"]) == ["R1", "R2", "R3", "R4", "R5"]
+
+
+def test_validation_row_reports_the_last_frame_edge_stress(oracle_run):
+    row = pd.read_csv(oracle_run / "v.csv").iloc[0]
+    result = read_artifact(oracle_run / "trial" / "metrics.h5", "metrics")
+    stress = np.abs(result["scf/edge_stress_mpa"][-1])
+    assert row["edge_stress_median_mpa"] == pytest.approx(np.median(stress), rel=1e-7)
+    assert row["edge_stress_p90_mpa"] == pytest.approx(np.quantile(stress, 0.9), rel=1e-7)
+    # (The CSV keeps 9 significant digits.) A 3 mm pull loads some edges above the median.
+    assert row["edge_stress_p90_mpa"] > row["edge_stress_median_mpa"] > 0

@@ -443,7 +443,8 @@ def validate_trial(
 
     Writes one row (``out_csv``: condition, magnitude, geometric metrics at the last
     frame, temporal disagreement, P/R/F at 1, 2, 3 mm, ROI errors of the primary
-    variant) and the per-ROI max-median table (``out_rois_csv``: GT, raw and SCF).
+    variant, median and 90th percentile of its |sigma_e| over the graph edges at the
+    last frame) and the per-ROI max-median table (``out_rois_csv``: GT, raw and SCF).
     ``source`` names the reconstruction source (e.g. ``oracle``) in both tables.
     """
     from vessel4d.validation import trial as vt
@@ -467,6 +468,10 @@ def validate_trial(
         poisson_ratio=poisson_ratio)
     row.update(vt.roi_errors(gt_disp, result[f"{variant}/max_median_displacement_mm"],
                              gt_stress, result[f"{variant}/max_median_stress_mpa"]))
+    # The bulk control's statistic (Fig. 5): a rigid motion should leave every edge unloaded.
+    last_stress = np.abs(result[f"{variant}/edge_stress_mpa"][-1])
+    row.update({"edge_stress_median_mpa": float(np.median(last_stress)),
+                "edge_stress_p90_mpa": float(np.percentile(last_stress, 90))})
     per_roi = pd.DataFrame({
         "trial": trial, "condition": row["condition"], "magnitude_mm": row["magnitude_mm"],
         "source": source,
