@@ -54,7 +54,8 @@ STAGE_MODULES: dict[str, tuple[str, ...]] = {
     "views": ("vessel4d.views",),
     "reconstruct": tuple(f"vessel4d.reconstruct.{name}" for name in (
         "config", "deformation", "diagnostics", "gaussians", "hexplane", "init", "optim",
-        "raster", "raster_gsplat", "raster_torch", "stage", "strategy", "train")) + (
+        "raster", "raster_gsplat", "raster_torch", "registration", "stage", "strategy",
+        "train")) + (
         "vessel4d.views", "vessel4d.figures"),
     "validate_front": ("vessel4d.front_validation", "vessel4d.validation.front"),
 }
