@@ -132,7 +132,19 @@ oracle:
 validation:
   ddof: 0                  # Bland-Altman SD: 0 = population SD (the paper's numbers), 1 = sample SD
 
-# The bundled deforming-tube example (used by the default trial sheet).
+# Condition-level comparison of the analysed trials (paper Figs. 10-11; docs/validation.md):
+# per condition and ROI the mean max-median values over its trials with a Student-t
+# interval, bars with the single trials, peak-deformation maps, and paired differences
+# against the first condition for trials with the same `replicate` in the sheet.
+comparison:
+  # auto: every condition of the analysed trials in sheet order (default study:
+  # bench-cervical, bench-terminus), except the synthetic validation conditions (bulk
+  # and pull of synthetic/oracle trials); or a list, reference first; [] = none.
+  # Fewer than two conditions: no comparison.
+  conditions: auto
+  confidence: 0.95
+
+# The bundled deforming-tube example (config/quick.yaml's trial sheet).
 example:
   n_frames: 12
   seed: 0

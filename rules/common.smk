@@ -203,16 +203,57 @@ def synthetic_magnitude(trial):
     return float(value)
 
 
-# Oracle trials of pull conditions, by magnitude; and of the bulk control.
-ORACLE_PULLS = sorted(
-    (t for t in ORACLE.index if SYNTHETIC.loc[ORACLE.loc[t, "source"], "condition"] == "pull"),
-    key=lambda t: synthetic_magnitude(ORACLE.loc[t, "source"]),
-)
-ORACLE_BULK = [t for t in ORACLE.index if SYNTHETIC.loc[ORACLE.loc[t, "source"], "condition"] == "bulk"]
-HAS_VALIDATION_FIGURES = bool(ORACLE_PULLS) and bool(ORACLE_BULK)
+def validated_condition(trial):
+    return SYNTHETIC.loc[synthetic_source(trial), "condition"]
+
+
+def sweep(trials):
+    """(pull trials by magnitude, bulk trials) among ``trials`` (validated trials)."""
+    pulls = sorted((t for t in trials if validated_condition(t) == "pull"),
+                   key=lambda t: synthetic_magnitude(synthetic_source(t)))
+    return pulls, [t for t in trials if validated_condition(t) == "bulk"]
+
+
+# The validation figures show one source's sweep (a bulk control and pulls): our 4DGS
+# reconstructions where the study has them, else the oracle diagnostic.
+RECONSTRUCTED_SWEEP = sweep([t for t in VALIDATED.index if t in FRONT_SYNTHETIC.index])
+ORACLE_SWEEP = sweep(list(ORACLE.index))
+FIGURE_PULLS, FIGURE_BULK = (RECONSTRUCTED_SWEEP if all(RECONSTRUCTED_SWEEP)
+                             else ORACLE_SWEEP)
+HAS_VALIDATION_FIGURES = bool(FIGURE_PULLS) and bool(FIGURE_BULK)
+FIGURE_TRIALS = FIGURE_BULK[:1] + FIGURE_PULLS
 # The tables need validated pull trials (oracle or reconstructed).
-HAS_PULL_VALIDATION = any(
-    SYNTHETIC.loc[synthetic_source(t), "condition"] == "pull" for t in VALIDATED.index)
+HAS_PULL_VALIDATION = any(validated_condition(t) == "pull" for t in VALIDATED.index)
+
+
+def comparison_conditions():
+    """The compared conditions (config ``comparison``), reference first; [] for none."""
+    wanted = config["comparison"]["conditions"]
+    if wanted == "auto":
+        validation = ANALYSED["source_format"].isin(["synthetic", "oracle"]) & ANALYSED[
+            "condition"].isin(["bulk", "pull"])
+        wanted = list(dict.fromkeys(ANALYSED.loc[~validation, "condition"]))
+        if len(wanted) < 2:
+            return []
+    wanted = list(wanted)
+    present = set(ANALYSED["condition"])
+    absent = [c for c in wanted if c not in present]
+    if absent:
+        raise WorkflowError(
+            f"config comparison.conditions: no analysed trial of {config['trials']} has "
+            f"condition(s) {absent}; present: {sorted(present)}"
+        )
+    if len(wanted) == 1:
+        raise WorkflowError("config comparison.conditions: name at least two conditions "
+                            "(or none)")
+    return wanted
+
+
+COMPARED_CONDITIONS = comparison_conditions()
+COMPARED = [t for t in ANALYSED.index if ANALYSED.loc[t, "condition"] in COMPARED_CONDITIONS]
+CONDITION_TABLES = ["condition_summary.csv", "condition_summary.tex", "condition_pairs.csv"]
+CONDITION_FIGURES = ["condition_bars_displacement", "condition_bars_stress",
+                     "condition_maps_displacement", "condition_maps_stress"]
 FIGURES = ["agreement_displacement_scf", "agreement_stress_scf", "agreement_displacement_no_scf",
            "agreement_stress_no_scf", "heatmaps", "bulk_control_displacement",
            "bulk_control_stress", "bulk_stress_histogram", "pulling_maps_displacement",
@@ -229,6 +270,8 @@ ALL_OUTPUTS = [
     *expand("results/validation/{trial}.csv", trial=VALIDATED.index),
     *(expand("results/tables/{stem}.csv", stem=VALIDATION_TABLES) if HAS_PULL_VALIDATION else []),
     *(expand("results/figures/{name}.png", name=FIGURES) if HAS_VALIDATION_FIGURES else []),
+    *(expand("results/tables/{name}", name=CONDITION_TABLES) if COMPARED else []),
+    *(expand("results/figures/{name}.png", name=CONDITION_FIGURES) if COMPARED else []),
     *expand("results/videos/{trial}_{kind}.mp4", trial=ANALYSED.index,
             kind=["displacement", "stress"]),
     *expand("results/sessions/{session}/calibration.h5", session=FRONT_SESSIONS),

@@ -3,12 +3,12 @@
 
 rule heatmap_metrics:
     input:
-        tracks=expand("results/trials/{trial}/tracks.h5", trial=ORACLE_PULLS),
-        gts=[f"results/synthetic/{ORACLE.loc[t, 'source']}/gt.h5" for t in ORACLE_PULLS],
+        tracks=expand("results/trials/{trial}/tracks.h5", trial=FIGURE_PULLS),
+        gts=[f"results/synthetic/{synthetic_source(t)}/gt.h5" for t in FIGURE_PULLS],
     output:
         table="results/tables/heatmaps.csv",
     params:
-        labels=[f"{synthetic_magnitude(ORACLE.loc[t, 'source']):g} mm" for t in ORACLE_PULLS],
+        labels=[f"{synthetic_magnitude(synthetic_source(t)):g} mm" for t in FIGURE_PULLS],
         code=stage_digest("validate"),
     log:
         "results/logs/heatmap_metrics.log",
@@ -20,9 +20,9 @@ rule heatmap_metrics:
 
 rule validation_figures:
     input:
-        metrics=expand("results/trials/{trial}/metrics.h5", trial=ORACLE.index),
-        gts=[f"results/synthetic/{s}/gt.h5" for s in ORACLE["source"]],
-        rois=expand("results/validation/{trial}_rois.csv", trial=ORACLE.index),
+        metrics=expand("results/trials/{trial}/metrics.h5", trial=FIGURE_TRIALS),
+        gts=[f"results/synthetic/{synthetic_source(t)}/gt.h5" for t in FIGURE_TRIALS],
+        rois=expand("results/validation/{trial}_rois.csv", trial=FIGURE_TRIALS),
         heatmaps="results/tables/heatmaps.csv",
     output:
         figures=[
@@ -44,6 +44,45 @@ rule validation_figures:
         "../workflow/scripts/validation_figures.py"
 
 
+rule condition_comparison:
+    input:
+        study="results/study_summary.csv",
+        metrics=expand("results/trials/{trial}/metrics.h5", trial=COMPARED),
+    output:
+        **{
+            name.replace(".", "_"): report(
+                f"results/tables/{name}",
+                caption="../workflow/report/condition_tables.rst",
+                category="Condition comparison",
+            )
+            for name in CONDITION_TABLES
+        },
+        **{
+            name: report(
+                f"results/figures/{name}.png",
+                caption=f"../workflow/report/figures/{name}.rst",
+                category="Condition comparison",
+            )
+            for name in CONDITION_FIGURES
+        },
+    params:
+        trials=COMPARED,
+        options=dict(
+            conditions=COMPARED_CONDITIONS,
+            confidence=config["comparison"]["confidence"],
+            replicates={t: sheet_value(TRIALS, t, "replicate") for t in COMPARED
+                        if sheet_value(TRIALS, t, "replicate") is not None},
+            synthetic=[TRIALS.loc[t, "source_format"] in ("synthetic", "oracle") for t in COMPARED],
+        ),
+        code=stage_digest("conditions"),
+    log:
+        "results/logs/condition_comparison.log",
+    conda:
+        "../envs/vessel4d.yaml"
+    script:
+        "../workflow/scripts/condition_comparison.py"
+
+
 rule trial_videos:
     input:
         tracks="results/trials/{trial}/tracks.h5",
@@ -52,7 +91,8 @@ rule trial_videos:
         displacement="results/videos/{trial}_displacement.mp4",
         stress="results/videos/{trial}_stress.mp4",
     params:
-        synthetic=lambda wildcards: TRIALS.loc[wildcards.trial, "source_format"] == "oracle",
+        synthetic=lambda wildcards: TRIALS.loc[wildcards.trial, "source_format"]
+        in ("oracle", "synthetic"),
         trial="{trial}",
         code=stage_digest("videos"),
     log:

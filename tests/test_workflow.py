@@ -36,12 +36,16 @@ reconstruction:
     optim: {lr_max_steps: 40}
 """
 
-def test_default_study_runs_deterministically_and_reruns_nothing(tmp_path):
+QUICK = ("--configfile", "config/quick.yaml")
+QUICK_FAST = ("--configfile", "config/quick.yaml", "config/fast_reconstruction.yaml")
+
+
+def test_quick_study_runs_deterministically_and_reruns_nothing(tmp_path):
     first = copy_workflow(tmp_path / "a")
     second = copy_workflow(tmp_path / "b")
     for wd in (first, second):
         (wd / "config" / "fast_reconstruction.yaml").write_text(FAST_RECONSTRUCTION)
-        result = run_snakemake(wd, "--configfile", "config/fast_reconstruction.yaml")
+        result = run_snakemake(wd, *QUICK_FAST)
         assert result.returncode == 0, result.stderr[-3000:]
     digests = _digests(first)
     assert "results/trials/tube_pull/metrics.h5" in digests
@@ -64,7 +68,11 @@ def test_default_study_runs_deterministically_and_reruns_nothing(tmp_path):
     np.testing.assert_allclose(bulk["max_median_displacement_mm"], 14.0, atol=0.02)
     for log in ("import", "cluster", "graph", "curate", "track", "metrics"):
         assert (first / "results" / "logs" / "tube_pull" / f"{log}.log").is_file()
-    dry = run_snakemake(first, "-n", "--configfile", "config/fast_reconstruction.yaml")
+    # auto comparison: the imported tube trials are the only non-validation conditions.
+    comparison = pd.read_csv(first / "results" / "tables" / "condition_summary.csv")
+    assert list(dict.fromkeys(comparison["condition"])) == ["pull", "bulk"]
+    assert (comparison["n"] == 1).all() and comparison["ci_low"].isna().all()
+    dry = run_snakemake(first, "-n", *QUICK_FAST)
     assert dry.returncode == 0
     assert "Nothing to be done" in dry.stdout + dry.stderr
     _check_front(first)
@@ -72,16 +80,16 @@ def test_default_study_runs_deterministically_and_reruns_nothing(tmp_path):
 
 
 def _check_reconstruction(wd):
-    """The real cpu-demo preset on the default study's 3 mm pull: only the reconstruction
+    """The real cpu-demo preset on the quick study's 3 mm pull: only the reconstruction
     and what depends on it rerun, and the issue's accuracy targets hold."""
-    dry = run_snakemake(wd, "-n")
+    dry = run_snakemake(wd, "-n", *QUICK)
     assert dry.returncode == 0, dry.stderr[-3000:]
     jobs = _job_counts(dry.stdout)
     assert jobs.get("reconstruct") == 1, jobs
     for upstream in ("synthesize", "ingest", "calibrate", "segment", "prepare_views",
                      "validate_front", "oracle_trajectories", "import_trajectories"):
         assert upstream not in jobs, jobs
-    result = run_snakemake(wd, timeout=900)
+    result = run_snakemake(wd, *QUICK, timeout=900)
     assert result.returncode == 0, result.stderr[-3000:]
     row = pd.read_csv(wd / "results" / "validation" / "synth_pull_3mm.csv").iloc[0]
     assert row["source"] == "4dgs"
@@ -128,7 +136,7 @@ def _check_front(wd):
     np.testing.assert_array_equal(frames["sync/offset_frames"], [0, 1, 0, 2, 0, 1, 0, 0, 1])
     assert frames["images"].shape[:2] == (9, 20)
 
-    sheet = (wd / "config" / "trials.tsv").read_text()
+    sheet = (wd / "config" / "quick_trials.tsv").read_text()
     header = sheet.splitlines()[0] + "\tstart_s\n"
     row = ["rec", "pull", "results/synthetic/synth_pull_3mm/recording", "recording", "", "",
            "", "", "", "synth_rig", "0.3"]
@@ -136,7 +144,7 @@ def _check_front(wd):
     # The session's stills come from the synthetic trial, so it stays in the sheet.
     (wd / "config" / "rec_trials.tsv").write_text(
         header + synthetic + "\t\n" + "\t".join(row) + "\n")
-    result = run_snakemake(wd, "results/trials/rec/views.h5", "--config",
+    result = run_snakemake(wd, "results/trials/rec/views.h5", *QUICK, "--config",
                            "trials=config/rec_trials.tsv")
     assert result.returncode == 0, result.stderr[-3000:]
     rec = read_artifact(wd / "results" / "trials" / "rec" / "frames.h5", "frames")

@@ -717,7 +717,8 @@ def plot_stress_histogram(values_mpa, path, *, title: str, synthetic: bool = Tru
 
 
 def plot_regional_bars(rois, groups, path, *, quantity: str, unit: str, title: str,
-                       synthetic: bool = True, dpi: int = DPI) -> None:
+                       intervals=None, trials=None, synthetic: bool = True,
+                       dpi: int = DPI) -> None:
     """Grouped bars of a regional summary: one cluster per ROI, one bar per group.
 
     Parameters
@@ -733,6 +734,13 @@ def plot_regional_bars(rois, groups, path, *, quantity: str, unit: str, title: s
         Name for the y label.
     unit : str
     title : str
+    intervals : mapping of str to array_like, shape (R, 2), optional
+        Group label -> (low, high) per ROI, drawn as error bars (e.g. the 95 % CI of a
+        mean over trials; NaN rows draw none). Bar labels then sit above the bar.
+    trials : mapping of str to mapping of str to array_like, shape (R,), optional
+        Group label -> {replicate: values per ROI} of the single trials behind a bar,
+        drawn as dots; dots of the same replicate in neighbouring groups are joined
+        (a paired design).
     synthetic : bool
         Prefix the title with ``"SYNTHETIC: "``.
     dpi : int
@@ -759,10 +767,19 @@ def plot_regional_bars(rois, groups, path, *, quantity: str, unit: str, title: s
         data[str(label)] = arr
     G = len(data)
     width = 0.8 / G
+    spans = {label: np.asarray(intervals.get(label, np.full((R, 2), np.nan)), np.float64)
+             for label in data} if intervals else {}
+    if any(v.shape != (R, 2) for v in spans.values()):
+        raise InputError(f"intervals must be (R, 2) = ({R}, 2) low/high per ROI")
+    dots = {label: {str(k): np.asarray(v, np.float64) for k, v in trials.get(label, {}).items()}
+            for label in data} if trials else {}
+    if any(v.shape != (R,) for d in dots.values() for v in d.values()):
+        raise InputError(f"trial values must have one value per ROI, shape ({R},)")
     # Labels are turned upright when a bar is too narrow for a horizontal number.
     figw = min(_PAGE_WIDTH_IN, max(3.5, 0.45 * R * G + 1.2))
     vertical = (figw - 1.0) / (R * G) < 0.42
-    allv = np.concatenate(list(data.values()))
+    allv = np.concatenate(list(data.values()) + [v.ravel() for v in spans.values()]
+                          + [v for d in dots.values() for v in d.values()])
     finite = allv[np.isfinite(allv)]
     hi = max(float(finite.max()), 0.0) if finite.size else 1.0
     lo = min(float(finite.min()), 0.0) if finite.size else 0.0
@@ -773,11 +790,33 @@ def plot_regional_bars(rois, groups, path, *, quantity: str, unit: str, title: s
         fig, ax = plt.subplots(figsize=(figw, 3.0), dpi=dpi, layout="constrained")
         try:
             x = np.arange(R)
+            offsets = {label: x + (g - (G - 1) / 2) * width for g, label in enumerate(data)}
             for g, (label, arr) in enumerate(data.items()):
-                bars = ax.bar(x + (g - (G - 1) / 2) * width, np.nan_to_num(arr, nan=0.0),
+                bars = ax.bar(offsets[label], np.nan_to_num(arr, nan=0.0),
                               width * 0.95, label=label, color=f"C{g % 10}")
-                ax.bar_label(bars, labels=[_num(v) for v in arr], padding=2, fontsize=8,
-                             rotation=90 if vertical else 0)
+                if label not in spans:
+                    ax.bar_label(bars, labels=[_num(v) for v in arr], padding=2, fontsize=8,
+                                 rotation=90 if vertical else 0)
+                    continue
+                low, high = spans[label][:, 0], spans[label][:, 1]
+                ok = np.isfinite(low) & np.isfinite(high)
+                ax.errorbar(offsets[label][ok], arr[ok], yerr=[arr[ok] - low[ok], high[ok] - arr[ok]],
+                            fmt="none", ecolor="0.15", elinewidth=0.8, capsize=2.5)
+                top = np.where(ok, np.fmax(high, arr), arr)
+                for xi, yi, v in zip(offsets[label], np.nan_to_num(top, nan=0.0), arr):
+                    ax.annotate(_num(v), (xi, yi), xytext=(0, 2), textcoords="offset points",
+                                ha="center", va="bottom", fontsize=8,
+                                rotation=90 if vertical else 0)
+            labels = list(data)
+            for g, label in enumerate(labels):
+                for replicate, values in dots.get(label, {}).items():
+                    ax.plot(offsets[label], values, "o", ms=3, color="0.1", zorder=3)
+                    following = dots.get(labels[g + 1], {}) if g + 1 < G else {}
+                    if replicate in following:
+                        for r in range(R):
+                            ax.plot([offsets[label][r], offsets[labels[g + 1]][r]],
+                                    [values[r], following[replicate][r]], "-", lw=0.6,
+                                    color="0.35", zorder=2)
             ax.set_xticks(x, rois)
             ax.set_ylim(lo - (0.1 * span if lo < 0 else 0.0), hi + headroom * span)
             ax.axhline(0.0, color="0.3", lw=0.6)

@@ -42,6 +42,7 @@ STAGE_MODULES: dict[str, tuple[str, ...]] = {
     "videos": (_STAGES, "vessel4d.videos", "vessel4d.figures",
                "vessel4d.validation.agreement"),
     "study": (_STAGES,),
+    "conditions": (_STAGES, "vessel4d.conditions", "vessel4d.figures", "vessel4d.tables"),
     "ingest": ("vessel4d.ingest.sync", "vessel4d.ingest.select", "vessel4d.ingest.sources",
                "vessel4d.ingest.stage", "vessel4d.io.video", "vessel4d.io.recording"),
     "segment": ("vessel4d.segment.threshold", "vessel4d.segment.coverage",

@@ -692,3 +692,104 @@ def trial_videos(tracks: PathLike, metrics_path: PathLike, out_displacement: Pat
                       vmax=max(float(np.percentile(stress, 99)), 1e-9), fps=fps, time_s=time_s,
                       title=f"{Path(tracks).parent.name}: stress proxy ({variant})",
                       synthetic=synthetic, kind="edge")
+
+
+#: Outputs of :func:`condition_comparison` in its ``out_dir`` (tables) and ``figures_dir``.
+CONDITION_TABLES = ("condition_summary.csv", "condition_summary.tex", "condition_pairs.csv")
+CONDITION_FIGURES = ("condition_bars_displacement.png", "condition_bars_stress.png",
+                     "condition_maps_displacement.png", "condition_maps_stress.png")
+
+
+def condition_comparison(study_csv: PathLike, metrics_paths: Sequence[PathLike],
+                         trials: Sequence[str], tables_dir: PathLike, figures_dir: PathLike,
+                         *, conditions: Sequence[str], replicates: dict | None = None,
+                         synthetic: Sequence[bool] | None = None,
+                         confidence: float = 0.95) -> None:
+    """Compare conditions (paper Figs. 10-11): ROI statistics, bars and peak maps.
+
+    Parameters
+    ----------
+    study_csv : path-like
+        ``study_summary.csv`` (max-median values per trial and ROI).
+    metrics_paths : sequence of path-like
+        ``metrics.h5`` of ``trials`` (same order).
+    trials : sequence of str
+        The trials of the compared conditions.
+    tables_dir, figures_dir : path-like
+        Destinations of :data:`CONDITION_TABLES` and :data:`CONDITION_FIGURES`.
+    conditions : sequence of str, keyword-only
+        Conditions in display order; the first is the reference of the paired differences.
+    replicates : dict, optional, keyword-only
+        trial -> replicate label (the sheet's ``replicate`` column) for the paired
+        comparison; without it ``condition_pairs.csv`` has no rows.
+    synthetic : sequence of bool, optional, keyword-only
+        Per trial: synthetic data (marked in the tables and every figure title).
+    confidence : float, keyword-only
+        Level of the confidence intervals.
+    """
+    from vessel4d import conditions as cmp
+    from vessel4d import figures, tables
+
+    trials = list(trials)
+    synthetic = [False] * len(trials) if synthetic is None else list(synthetic)
+    study = pd.read_csv(study_csv)
+    study = study[study["trial"].isin(trials) & (study["roi"] != WHOLE_VESSEL)]
+    summary = cmp.condition_summary(study, conditions, confidence=confidence)
+    synthetic_of = dict(zip(trials, synthetic, strict=True))
+    condition_synthetic = {c: any(synthetic_of[t] for t in study.loc[study["condition"] == c,
+                                                                       "trial"])
+                           for c in conditions}
+    summary.insert(1, "synthetic", summary["condition"].map(condition_synthetic))
+    pairs = cmp.paired_comparison(study, conditions, dict(replicates or {}),
+                                  confidence=confidence)
+    any_synthetic = any(synthetic)
+    tables_dir, figures_dir = Path(tables_dir), Path(figures_dir)
+    write_csv(summary, tables_dir / "condition_summary.csv")
+    write_csv(pairs, tables_dir / "condition_pairs.csv")
+    caption = (f"Max-median ROI values per condition: mean over trials and "
+               f"{confidence:.0%} Student-t interval (n = 1: none)"
+               + ("; SYNTHETIC data" if any_synthetic else ""))
+    with atomic_path(tables_dir / "condition_summary.tex") as tmp:
+        Path(tmp).write_text(tables.to_booktabs(summary, caption=caption,
+                                                label="tab:condition_summary"),
+                             encoding="utf-8")
+
+    rois = list(dict.fromkeys(study["roi"]))
+    for quantity, unit in cmp.QUANTITIES.values():
+        rows = summary[summary["quantity"] == quantity].set_index(["condition", "roi"])
+        groups = {c: rows.loc[c].loc[rois, "mean"].to_numpy() for c in conditions}
+        intervals = {c: rows.loc[c].loc[rois, ["ci_low", "ci_high"]].to_numpy()
+                     for c in conditions}
+        column = next(k for k, v in cmp.QUANTITIES.items() if v[0] == quantity)
+        dots = {}
+        for condition in conditions:
+            group = study[study["condition"] == condition]
+            dots[condition] = {
+                str((replicates or {}).get(trial, trial)):
+                    group[group["trial"] == trial].set_index("roi").loc[rois, column].to_numpy()
+                for trial in dict.fromkeys(group["trial"])}
+        figures.plot_regional_bars(
+            rois, groups, figures_dir / f"condition_bars_{quantity}.png",
+            quantity=f"max-median {quantity}", unit=unit, intervals=intervals, trials=dots,
+            synthetic=any_synthetic,
+            title=f"{quantity}: mean, {confidence:.0%} CI, trials")
+
+    panels = {"displacement": [], "stress": []}
+    for path, trial in zip(metrics_paths, trials, strict=True):
+        result = read_artifact(path, "metrics")
+        variant = result.attrs["primary_variant"]
+        peak = int(np.argmax(result[f"{variant}/whole_displacement_median_mm"]))
+        condition = study.loc[study["trial"] == trial, "condition"].iloc[0]
+        common = {"title": f"{condition}: {trial} (frame {peak})",
+                  "points": result["rest_positions"], "edges": result["edges"]}
+        panels["displacement"].append(
+            {**common, "vertex_values": result[f"{variant}/vertex_displacement_mm"][peak]})
+        panels["stress"].append(
+            {**common, "edge_values": np.abs(result[f"{variant}/edge_stress_mpa"][peak])})
+    for field, quantity, unit in (("displacement", "displacement", "mm"),
+                                  ("stress", "stress proxy |σ|", "MPa")):
+        figures.plot_graph_maps(panels[field], figures_dir / f"condition_maps_{field}.png",
+                                quantity=quantity, unit=unit, vmax=_robust_vmax(panels[field]),
+                                synthetic=any_synthetic,
+                                title=f"{field} at peak deformation (whole-vessel median), "
+                                      f"by condition")

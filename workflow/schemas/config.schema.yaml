@@ -167,6 +167,23 @@ properties:
     properties:
       ddof: {enum: [0, 1]}
     required: [ddof]
+  comparison:
+    type: object
+    additionalProperties: false
+    description: condition-level comparison of analysed trials (paper Figs. 10-11)
+    properties:
+      conditions:
+        oneOf:
+          - const: auto
+          - type: array
+            items: {type: string}
+            uniqueItems: true
+        description: >-
+          conditions to compare, reference first; [] = no comparison; auto = every
+          condition of the analysed trials in sheet order, except the synthetic
+          validation conditions (bulk, pull of synthetic and oracle trials)
+      confidence: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
+    required: [conditions, confidence]
   example:
     type: object
     additionalProperties: false
@@ -174,4 +191,4 @@ properties:
       n_frames: {type: integer, minimum: 2}
       seed: {type: integer, minimum: 0}
     required: [n_frames, seed]
-required: [trials, sessions, ingest, calibration, segmentation, views, reconstruction, filter, cluster, graph, coherence, stress, metrics, synthetic, oracle, validation, example]
+required: [trials, sessions, ingest, calibration, segmentation, views, reconstruction, filter, cluster, graph, coherence, stress, metrics, synthetic, oracle, validation, comparison, example]

@@ -54,6 +54,11 @@ properties:
   segmentation:
     enum: [threshold, sam2]
     description: segmentation backend of this trial; empty = config segmentation.backend
+  replicate:
+    type: string
+    description: >-
+      optional pairing label: trials of different conditions with the same replicate
+      (e.g. the same phantom and clot setup) are compared pairwise
   prompts:
     type: string
     description: SAM2 prompt file of this trial (docs/sam2.md)
