@@ -23,6 +23,6 @@ include: "rules/figures.smk"
 
 
 rule all:
+    default_target: True
     input:
         ALL_OUTPUTS,
-    default_target: True

@@ -24,15 +24,15 @@ rule calibrate:
             category="Calibration",
             subcategory="{session}",
         ),
-    params:
-        options=calibration_options,
-        session="{session}",
-        code=stage_digest("calibrate"),
     log:
         "results/logs/sessions/{session}/calibrate.log",
     benchmark:
         "results/benchmarks/sessions/{session}/calibrate.tsv"
     conda:
         "../envs/vessel4d.yaml"
+    params:
+        options=calibration_options,
+        session="{session}",
+        code=stage_digest("calibrate"),
     script:
         "../workflow/scripts/calibrate.py"

@@ -9,7 +9,16 @@ from vessel4d.provenance import stage_digest
 
 validate(config, "../workflow/schemas/config.schema.yaml")
 
-TRIAL_COLUMNS = ["trial", "condition", "source", "source_format", "mm_per_unit", "fps", "rois", "curation"]
+TRIAL_COLUMNS = [
+    "trial",
+    "condition",
+    "source",
+    "source_format",
+    "mm_per_unit",
+    "fps",
+    "rois",
+    "curation",
+]
 
 
 def number_or_text(value):
@@ -21,7 +30,9 @@ def number_or_text(value):
 
 def read_trial_sheet(path):
     try:
-        sheet = pd.read_csv(path, sep="\t", comment="#", dtype=str, keep_default_na=False)
+        sheet = pd.read_csv(
+            path, sep="\t", comment="#", dtype=str, keep_default_na=False
+        )
     except FileNotFoundError:
         raise WorkflowError(f"{path}: trial sheet not found (config key 'trials')")
     missing = [c for c in TRIAL_COLUMNS if c not in sheet.columns]
@@ -41,14 +52,18 @@ def read_trial_sheet(path):
         raise WorkflowError(f"{path}: invalid trial sheet", exc)
     duplicated = sheet["trial"][sheet["trial"].duplicated()].tolist()
     if duplicated:
-        raise WorkflowError(f"{path}: trial names must be unique; repeated: {duplicated}")
+        raise WorkflowError(
+            f"{path}: trial names must be unique; repeated: {duplicated}"
+        )
     return sheet.set_index("trial", drop=False)
 
 
 TRIALS = read_trial_sheet(config["trials"])
 SYNTHETIC = TRIALS[TRIALS["source_format"] == "synthetic"]
 ORACLE = TRIALS[TRIALS["source_format"] == "oracle"]
-IMPORTED = TRIALS[TRIALS["source_format"].isin(["trajectories-h5", "ply-4dgs", "npy-xyzrgb"])]
+IMPORTED = TRIALS[
+    TRIALS["source_format"].isin(["trajectories-h5", "ply-4dgs", "npy-xyzrgb"])
+]
 
 
 def check_oracle_sources():
@@ -67,7 +82,9 @@ SESSION_COLUMNS = ["session", "calibration"]
 
 def read_session_sheet(path):
     try:
-        sheet = pd.read_csv(path, sep="\t", comment="#", dtype=str, keep_default_na=False)
+        sheet = pd.read_csv(
+            path, sep="\t", comment="#", dtype=str, keep_default_na=False
+        )
     except FileNotFoundError:
         raise WorkflowError(f"{path}: session sheet not found (config key 'sessions')")
     missing = [c for c in SESSION_COLUMNS if c not in sheet.columns]
@@ -83,7 +100,9 @@ def read_session_sheet(path):
         raise WorkflowError(f"{path}: invalid session sheet", exc)
     duplicated = sheet["session"][sheet["session"].duplicated()].tolist()
     if duplicated:
-        raise WorkflowError(f"{path}: session names must be unique; repeated: {duplicated}")
+        raise WorkflowError(
+            f"{path}: session names must be unique; repeated: {duplicated}"
+        )
     return sheet.set_index("session", drop=False)
 
 
@@ -102,18 +121,25 @@ def sheet_value(table, name, column):
 # that name a rig session.
 FRONT = TRIALS[
     (TRIALS["source_format"] == "recording")
-    | ((TRIALS["source_format"] == "synthetic")
-       & TRIALS.index.map(lambda t: sheet_value(TRIALS, t, "session") is not None))
+    | (
+        (TRIALS["source_format"] == "synthetic")
+        & TRIALS.index.map(lambda t: sheet_value(TRIALS, t, "session") is not None)
+    )
 ]
 FRONT_SYNTHETIC = FRONT[FRONT["source_format"] == "synthetic"]
 # Front trials are reconstructed (4DGS) into trajectories.h5.
 RECONSTRUCTED = FRONT
 # Trials that have per-frame primitives and go through the analysis.
-ANALYSED = TRIALS[TRIALS.index.isin(IMPORTED.index) | TRIALS.index.isin(ORACLE.index)
-                  | TRIALS.index.isin(RECONSTRUCTED.index)]
+ANALYSED = TRIALS[
+    TRIALS.index.isin(IMPORTED.index)
+    | TRIALS.index.isin(ORACLE.index)
+    | TRIALS.index.isin(RECONSTRUCTED.index)
+]
 # Trials validated against a ground truth: oracle diagnostics and reconstructed
 # synthetic trials.
-VALIDATED = TRIALS[TRIALS.index.isin(ORACLE.index) | TRIALS.index.isin(FRONT_SYNTHETIC.index)]
+VALIDATED = TRIALS[
+    TRIALS.index.isin(ORACLE.index) | TRIALS.index.isin(FRONT_SYNTHETIC.index)
+]
 
 
 # Rig sessions the front trials use (only these are calibrated).
@@ -137,8 +163,11 @@ def names_regex(table):
     return "|".join(re.escape(name) for name in table.index) or "(?!)"
 
 
+# Names can neither leave results/ (no '/', no leading '.') nor reach a shell: the
+# schemas enforce the same pattern on the sheets.
 wildcard_constraints:
     trial="[A-Za-z0-9][A-Za-z0-9_.-]*",
+    session="[A-Za-z0-9][A-Za-z0-9_.-]*",
 
 
 def trial_field(field):
@@ -191,9 +220,14 @@ def curation_input(wildcards):
     return [] if value is None or pd.isna(value) else [value]
 
 
+VALIDATION_TABLES = [
+    "synthetic_validation",
+    "synthetic_validation_supp",
+    "regional_summary",
+    "scf_ablation",
+]
 
-VALIDATION_TABLES = ["synthetic_validation", "synthetic_validation_supp", "regional_summary",
-                     "scf_ablation"]
+
 def synthetic_magnitude(trial):
     value = SYNTHETIC.loc[trial].get("magnitude_mm")
     if value is None or pd.isna(value):
@@ -209,8 +243,10 @@ def validated_condition(trial):
 
 def sweep(trials):
     """(pull trials by magnitude, bulk trials) among ``trials`` (validated trials)."""
-    pulls = sorted((t for t in trials if validated_condition(t) == "pull"),
-                   key=lambda t: synthetic_magnitude(synthetic_source(t)))
+    pulls = sorted(
+        (t for t in trials if validated_condition(t) == "pull"),
+        key=lambda t: synthetic_magnitude(synthetic_source(t)),
+    )
     return pulls, [t for t in trials if validated_condition(t) == "bulk"]
 
 
@@ -218,8 +254,9 @@ def sweep(trials):
 # reconstructions where the study has them, else the oracle diagnostic.
 RECONSTRUCTED_SWEEP = sweep([t for t in VALIDATED.index if t in FRONT_SYNTHETIC.index])
 ORACLE_SWEEP = sweep(list(ORACLE.index))
-FIGURE_PULLS, FIGURE_BULK = (RECONSTRUCTED_SWEEP if all(RECONSTRUCTED_SWEEP)
-                             else ORACLE_SWEEP)
+FIGURE_PULLS, FIGURE_BULK = (
+    RECONSTRUCTED_SWEEP if all(RECONSTRUCTED_SWEEP) else ORACLE_SWEEP
+)
 HAS_VALIDATION_FIGURES = bool(FIGURE_PULLS) and bool(FIGURE_BULK)
 FIGURE_TRIALS = FIGURE_BULK[:1] + FIGURE_PULLS
 # The tables need validated pull trials (oracle or reconstructed).
@@ -231,7 +268,8 @@ def comparison_conditions():
     wanted = config["comparison"]["conditions"]
     if wanted == "auto":
         validation = ANALYSED["source_format"].isin(["synthetic", "oracle"]) & ANALYSED[
-            "condition"].isin(["bulk", "pull"])
+            "condition"
+        ].isin(["bulk", "pull"])
         wanted = list(dict.fromkeys(ANALYSED.loc[~validation, "condition"]))
         if len(wanted) < 2:
             return []
@@ -244,21 +282,42 @@ def comparison_conditions():
             f"condition(s) {absent}; present: {sorted(present)}"
         )
     if len(wanted) == 1:
-        raise WorkflowError("config comparison.conditions: name at least two conditions "
-                            "(or none)")
+        raise WorkflowError(
+            "config comparison.conditions: name at least two conditions " "(or none)"
+        )
     return wanted
 
 
 COMPARED_CONDITIONS = comparison_conditions()
-COMPARED = [t for t in ANALYSED.index if ANALYSED.loc[t, "condition"] in COMPARED_CONDITIONS]
-CONDITION_TABLES = ["condition_summary.csv", "condition_summary.tex", "condition_pairs.csv"]
-CONDITION_FIGURES = ["condition_bars_displacement", "condition_bars_stress",
-                     "condition_maps_displacement", "condition_maps_stress"]
-FIGURES = ["agreement_displacement_scf", "agreement_stress_scf", "agreement_displacement_no_scf",
-           "agreement_stress_no_scf", "heatmaps", "bulk_control_displacement",
-           "bulk_control_stress", "bulk_stress_histogram", "pulling_maps_displacement",
-           "pulling_maps_stress", "regional_bars_displacement", "regional_bars_stress",
-           "scf_stress_maps"]
+COMPARED = [
+    t for t in ANALYSED.index if ANALYSED.loc[t, "condition"] in COMPARED_CONDITIONS
+]
+CONDITION_TABLES = [
+    "condition_summary.csv",
+    "condition_summary.tex",
+    "condition_pairs.csv",
+]
+CONDITION_FIGURES = [
+    "condition_bars_displacement",
+    "condition_bars_stress",
+    "condition_maps_displacement",
+    "condition_maps_stress",
+]
+FIGURES = [
+    "agreement_displacement_scf",
+    "agreement_stress_scf",
+    "agreement_displacement_no_scf",
+    "agreement_stress_no_scf",
+    "heatmaps",
+    "bulk_control_displacement",
+    "bulk_control_stress",
+    "bulk_stress_histogram",
+    "pulling_maps_displacement",
+    "pulling_maps_stress",
+    "regional_bars_displacement",
+    "regional_bars_stress",
+    "scf_stress_maps",
+]
 
 ALL_OUTPUTS = [
     *expand("results/trials/{trial}/summary.csv", trial=ANALYSED.index),
@@ -268,15 +327,28 @@ ALL_OUTPUTS = [
     *expand("results/synthetic/{trial}/preview_views.png", trial=SYNTHETIC.index),
     *expand("results/synthetic/{trial}/preview_deformation.png", trial=SYNTHETIC.index),
     *expand("results/validation/{trial}.csv", trial=VALIDATED.index),
-    *(expand("results/tables/{stem}.csv", stem=VALIDATION_TABLES) if HAS_PULL_VALIDATION else []),
-    *(expand("results/figures/{name}.png", name=FIGURES) if HAS_VALIDATION_FIGURES else []),
+    *(
+        expand("results/tables/{stem}.csv", stem=VALIDATION_TABLES)
+        if HAS_PULL_VALIDATION
+        else []
+    ),
+    *(
+        expand("results/figures/{name}.png", name=FIGURES)
+        if HAS_VALIDATION_FIGURES
+        else []
+    ),
     *(expand("results/tables/{name}", name=CONDITION_TABLES) if COMPARED else []),
     *(expand("results/figures/{name}.png", name=CONDITION_FIGURES) if COMPARED else []),
-    *expand("results/videos/{trial}_{kind}.mp4", trial=ANALYSED.index,
-            kind=["displacement", "stress"]),
+    *expand(
+        "results/videos/{trial}_{kind}.mp4",
+        trial=ANALYSED.index,
+        kind=["displacement", "stress"],
+    ),
     *expand("results/sessions/{session}/calibration.h5", session=FRONT_SESSIONS),
     *expand("results/trials/{trial}/views.h5", trial=FRONT.index),
-    *expand("results/trials/{trial}/reconstruction/preview.png", trial=RECONSTRUCTED.index),
+    *expand(
+        "results/trials/{trial}/reconstruction/preview.png", trial=RECONSTRUCTED.index
+    ),
     *expand("results/validation/{trial}_front.csv", trial=FRONT_SYNTHETIC.index),
 ]
 
@@ -295,7 +367,9 @@ def ingest_options(wildcards):
     """ingest_recording keywords: config section plus the trial's trim times."""
     options = dict(config["ingest"])
     trial = wildcards.trial
-    start, end = sheet_value(TRIALS, trial, "start_s"), sheet_value(TRIALS, trial, "end_s")
+    start, end = sheet_value(TRIALS, trial, "start_s"), sheet_value(
+        TRIALS, trial, "end_s"
+    )
     if TRIALS.loc[trial, "source_format"] == "synthetic" and start is None:
         # The generated lead-in (light off, then on) precedes ground-truth frame 0.
         fps = optional_number(TRIALS.loc[trial, "fps"]) or 20.0
@@ -328,7 +402,8 @@ def calibration_options(wildcards):
         config["calibration"],
         marker=sheet_value(SESSIONS, session, "marker"),
         order_overrides=parse_order_overrides(
-            sheet_value(SESSIONS, session, "order_overrides"), session),
+            sheet_value(SESSIONS, session, "order_overrides"), session
+        ),
     )
 
 
@@ -352,10 +427,14 @@ def segmentation_options(wildcards):
     preset = section["threshold_preset"]
     if preset == "auto":
         # Synthetic trials: the preset follows the rendered variant.
-        benchtop = (TRIALS.loc[trial, "source_format"] == "synthetic"
-                    and synthetic_variant(wildcards) == "benchtop")
+        benchtop = (
+            TRIALS.loc[trial, "source_format"] == "synthetic"
+            and synthetic_variant(wildcards) == "benchtop"
+        )
         preset = "uv-benchtop" if benchtop else "black-background"
-    return dict(options, threshold_preset=preset, threshold=dict(section["threshold"] or {}))
+    return dict(
+        options, threshold_preset=preset, threshold=dict(section["threshold"] or {})
+    )
 
 
 def synthetic_variant(wildcards):
@@ -363,7 +442,11 @@ def synthetic_variant(wildcards):
     from vessel4d.synthetic.deform import default_variant
 
     variant = config["synthetic"]["variant"]
-    return default_variant(TRIALS.loc[wildcards.trial, "condition"]) if variant == "auto" else variant
+    return (
+        default_variant(TRIALS.loc[wildcards.trial, "condition"])
+        if variant == "auto"
+        else variant
+    )
 
 
 def views_options(wildcards):

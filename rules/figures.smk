@@ -7,13 +7,15 @@ rule heatmap_metrics:
         gts=[f"results/synthetic/{synthetic_source(t)}/gt.h5" for t in FIGURE_PULLS],
     output:
         table="results/tables/heatmaps.csv",
-    params:
-        labels=[f"{synthetic_magnitude(synthetic_source(t)):g} mm" for t in FIGURE_PULLS],
-        code=stage_digest("validate"),
     log:
         "results/logs/heatmap_metrics.log",
     conda:
         "../envs/vessel4d.yaml"
+    params:
+        labels=[
+            f"{synthetic_magnitude(synthetic_source(t)):g} mm" for t in FIGURE_PULLS
+        ],
+        code=stage_digest("validate"),
     script:
         "../workflow/scripts/heatmap_metrics.py"
 
@@ -33,13 +35,13 @@ rule validation_figures:
             )
             for name in FIGURES
         ],
-    params:
-        options=config["validation"],
-        code=stage_digest("figures"),
     log:
         "results/logs/validation_figures.log",
     conda:
         "../envs/vessel4d.yaml"
+    params:
+        options=config["validation"],
+        code=stage_digest("figures"),
     script:
         "../workflow/scripts/validation_figures.py"
 
@@ -65,20 +67,26 @@ rule condition_comparison:
             )
             for name in CONDITION_FIGURES
         },
+    log:
+        "results/logs/condition_comparison.log",
+    conda:
+        "../envs/vessel4d.yaml"
     params:
         trials=COMPARED,
         options=dict(
             conditions=COMPARED_CONDITIONS,
             confidence=config["comparison"]["confidence"],
-            replicates={t: sheet_value(TRIALS, t, "replicate") for t in COMPARED
-                        if sheet_value(TRIALS, t, "replicate") is not None},
-            synthetic=[TRIALS.loc[t, "source_format"] in ("synthetic", "oracle") for t in COMPARED],
+            replicates={
+                t: sheet_value(TRIALS, t, "replicate")
+                for t in COMPARED
+                if sheet_value(TRIALS, t, "replicate") is not None
+            },
+            synthetic=[
+                TRIALS.loc[t, "source_format"] in ("synthetic", "oracle")
+                for t in COMPARED
+            ],
         ),
         code=stage_digest("conditions"),
-    log:
-        "results/logs/condition_comparison.log",
-    conda:
-        "../envs/vessel4d.yaml"
     script:
         "../workflow/scripts/condition_comparison.py"
 
@@ -90,14 +98,14 @@ rule trial_videos:
     output:
         displacement="results/videos/{trial}_displacement.mp4",
         stress="results/videos/{trial}_stress.mp4",
+    log:
+        "results/logs/{trial}/videos.log",
+    conda:
+        "../envs/vessel4d.yaml"
     params:
         synthetic=lambda wildcards: TRIALS.loc[wildcards.trial, "source_format"]
         in ("oracle", "synthetic"),
         trial="{trial}",
         code=stage_digest("videos"),
-    log:
-        "results/logs/{trial}/videos.log",
-    conda:
-        "../envs/vessel4d.yaml"
     script:
         "../workflow/scripts/trial_videos.py"

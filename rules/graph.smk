@@ -6,16 +6,16 @@ rule cluster:
         trajectories="results/trials/{trial}/trajectories.h5",
     output:
         clusters="results/trials/{trial}/clusters.h5",
-    params:
-        options={**config["filter"], **config["cluster"]},
-        trial="{trial}",
-        code=stage_digest("cluster"),
     log:
         "results/logs/{trial}/cluster.log",
     benchmark:
         "results/benchmarks/{trial}/cluster.tsv"
     conda:
         "../envs/vessel4d.yaml"
+    params:
+        options={**config["filter"], **config["cluster"]},
+        trial="{trial}",
+        code=stage_digest("cluster"),
     script:
         "../workflow/scripts/cluster.py"
 
@@ -26,14 +26,14 @@ rule build_graph:
         clusters="results/trials/{trial}/clusters.h5",
     output:
         graph="results/trials/{trial}/graph.h5",
-    params:
-        options=config["graph"],
-        trial="{trial}",
-        code=stage_digest("graph"),
     log:
         "results/logs/{trial}/graph.log",
     conda:
         "../envs/vessel4d.yaml"
+    params:
+        options=config["graph"],
+        trial="{trial}",
+        code=stage_digest("graph"),
     script:
         "../workflow/scripts/build_graph.py"
 
@@ -44,13 +44,13 @@ rule curate:
         curation=curation_input,
     output:
         graph="results/trials/{trial}/graph_curated.h5",
-    params:
-        trial="{trial}",
-        code=stage_digest("curate"),
     log:
         "results/logs/{trial}/curate.log",
     conda:
         "../envs/vessel4d.yaml"
+    params:
+        trial="{trial}",
+        code=stage_digest("curate"),
     script:
         "../workflow/scripts/curate.py"
 
@@ -62,15 +62,15 @@ rule track:
         graph="results/trials/{trial}/graph_curated.h5",
     output:
         tracks="results/trials/{trial}/tracks.h5",
-    params:
-        options=config["coherence"],
-        trial="{trial}",
-        code=stage_digest("track"),
     log:
         "results/logs/{trial}/track.log",
     benchmark:
         "results/benchmarks/{trial}/track.tsv"
     conda:
         "../envs/vessel4d.yaml"
+    params:
+        options=config["coherence"],
+        trial="{trial}",
+        code=stage_digest("track"),
     script:
         "../workflow/scripts/track.py"

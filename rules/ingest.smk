@@ -7,17 +7,17 @@ rule ingest:
         source=recording_input,
     output:
         frames="results/trials/{trial}/frames.h5",
-    wildcard_constraints:
-        trial=names_regex(FRONT),
-    params:
-        options=ingest_options,
-        trial="{trial}",
-        code=stage_digest("ingest"),
     log:
         "results/logs/{trial}/ingest.log",
     benchmark:
         "results/benchmarks/{trial}/ingest.tsv"
+    wildcard_constraints:
+        trial=names_regex(FRONT),
     conda:
         "../envs/vessel4d.yaml"
+    params:
+        options=ingest_options,
+        trial="{trial}",
+        code=stage_digest("ingest"),
     script:
         "../workflow/scripts/ingest.py"

@@ -14,14 +14,14 @@ rule metrics:
             category="ROI metrics",
             subcategory="{trial}",
         ),
-    params:
-        options={**config["stress"], **config["metrics"]},
-        trial="{trial}",
-        code=stage_digest("metrics"),
     log:
         "results/logs/{trial}/metrics.log",
     conda:
         "../envs/vessel4d.yaml"
+    params:
+        options={**config["stress"], **config["metrics"]},
+        trial="{trial}",
+        code=stage_digest("metrics"),
     script:
         "../workflow/scripts/metrics.py"
 
@@ -35,13 +35,13 @@ rule study_summary:
             caption="../workflow/report/study_summary.rst",
             category="Study",
         ),
-    params:
-        trials=list(ANALYSED.index),
-        conditions=list(ANALYSED["condition"]),
-        code=stage_digest("study"),
     log:
         "results/logs/study_summary.log",
     conda:
         "../envs/vessel4d.yaml"
+    params:
+        trials=list(ANALYSED.index),
+        conditions=list(ANALYSED["condition"]),
+        code=stage_digest("study"),
     script:
         "../workflow/scripts/study_summary.py"

@@ -16,8 +16,17 @@ rule reconstruct:
             category="Reconstruction",
             subcategory="{trial}",
         ),
+    log:
+        "results/logs/{trial}/reconstruct.log",
     wildcard_constraints:
         trial=names_regex(RECONSTRUCTED),
+    # Expensive and deterministic: reusable across checkouts with
+    # SNAKEMAKE_OUTPUT_CACHE=... snakemake --cache (docs/workflow.md); cached rules
+    # cannot have a benchmark file, the wall time is in the log.
+    cache: "omit-software"
+    conda:
+        "../envs/vessel4d.yaml"
+    threads: reconstruction_threads()
     params:
         options=reconstruction_options,
         # Unfinished runs resume from here (kept out of the outputs, which Snakemake
@@ -25,13 +34,6 @@ rule reconstruct:
         checkpoint_dir="results/trials/{trial}/reconstruction",
         trial="{trial}",
         code=stage_digest("reconstruct"),
-    threads: reconstruction_threads()
-    log:
-        "results/logs/{trial}/reconstruct.log",
-    benchmark:
-        "results/benchmarks/{trial}/reconstruct.tsv"
-    conda:
-        "../envs/vessel4d.yaml"
     script:
         "../workflow/scripts/reconstruct.py"
 
@@ -41,8 +43,12 @@ rule import_trajectories:
         source=trial_field("source"),
     output:
         trajectories="results/trials/{trial}/trajectories.h5",
+    log:
+        "results/logs/{trial}/import.log",
     wildcard_constraints:
         trial=names_regex(IMPORTED),
+    conda:
+        "../envs/vessel4d.yaml"
     params:
         options=lambda wildcards: dict(
             source_format=TRIALS.loc[wildcards.trial, "source_format"],
@@ -51,10 +57,6 @@ rule import_trajectories:
         ),
         trial="{trial}",
         code=stage_digest("import"),
-    log:
-        "results/logs/{trial}/import.log",
-    conda:
-        "../envs/vessel4d.yaml"
     script:
         "../workflow/scripts/import_trajectories.py"
 
@@ -64,15 +66,15 @@ rule oracle_trajectories:
         gt=ground_truth,
     output:
         trajectories="results/trials/{trial}/trajectories.h5",
+    log:
+        "results/logs/{trial}/oracle.log",
     wildcard_constraints:
         trial=names_regex(ORACLE),
+    conda:
+        "../envs/vessel4d.yaml"
     params:
         options=config["oracle"],
         trial="{trial}",
         code=stage_digest("oracle"),
-    log:
-        "results/logs/{trial}/oracle.log",
-    conda:
-        "../envs/vessel4d.yaml"
     script:
         "../workflow/scripts/oracle_trajectories.py"

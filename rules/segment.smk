@@ -14,18 +14,18 @@ rule segment:
             category="Segmentation",
             subcategory="{trial}",
         ),
-    wildcard_constraints:
-        trial=names_regex(FRONT),
-    params:
-        options=segmentation_options,
-        trial="{trial}",
-        code=stage_digest("segment"),
     log:
         "results/logs/{trial}/segment.log",
     benchmark:
         "results/benchmarks/{trial}/segment.tsv"
+    wildcard_constraints:
+        trial=names_regex(FRONT),
     conda:
         "../envs/vessel4d.yaml"
+    params:
+        options=segmentation_options,
+        trial="{trial}",
+        code=stage_digest("segment"),
     script:
         "../workflow/scripts/segment.py"
 
@@ -37,17 +37,17 @@ rule prepare_views:
         calibration=trial_calibration,
     output:
         views="results/trials/{trial}/views.h5",
-    wildcard_constraints:
-        trial=names_regex(FRONT),
-    params:
-        options=views_options,
-        trial="{trial}",
-        code=stage_digest("views"),
     log:
         "results/logs/{trial}/views.log",
     benchmark:
         "results/benchmarks/{trial}/views.tsv"
+    wildcard_constraints:
+        trial=names_regex(FRONT),
     conda:
         "../envs/vessel4d.yaml"
+    params:
+        options=views_options,
+        trial="{trial}",
+        code=stage_digest("views"),
     script:
         "../workflow/scripts/prepare_views.py"

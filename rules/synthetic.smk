@@ -4,9 +4,13 @@
 rule example_tube:
     output:
         "results/examples/tube_{condition}_{magnitude}mm.npy",
+    log:
+        "results/logs/examples/tube_{condition}_{magnitude}mm.log",
     wildcard_constraints:
         condition="pull|bulk",
         magnitude="[0-9]+(\\.[0-9]+)?",
+    conda:
+        "../envs/vessel4d.yaml"
     params:
         options=lambda wildcards: dict(
             condition=wildcards.condition,
@@ -14,10 +18,6 @@ rule example_tube:
             **config["example"],
         ),
         code=stage_digest("example"),
-    log:
-        "results/logs/examples/tube_{condition}_{magnitude}mm.log",
-    conda:
-        "../envs/vessel4d.yaml"
     script:
         "../workflow/scripts/example_tube.py"
 
@@ -40,17 +40,19 @@ rule synthesize:
             category="Synthetic phantom",
             subcategory="{trial}",
         ),
+    log:
+        "results/logs/{trial}/synthesize.log",
     wildcard_constraints:
         trial=names_regex(SYNTHETIC),
+    # Expensive and deterministic: reusable across checkouts with
+    # SNAKEMAKE_OUTPUT_CACHE=... snakemake --cache (docs/workflow.md); cached rules
+    # cannot have a benchmark file, the wall time is in the log.
+    cache: "omit-software"
+    conda:
+        "../envs/vessel4d.yaml"
     params:
         options=synthetic_options,
         trial="{trial}",
         code=stage_digest("synthesize"),
-    log:
-        "results/logs/{trial}/synthesize.log",
-    benchmark:
-        "results/benchmarks/{trial}/synthesize.tsv"
-    conda:
-        "../envs/vessel4d.yaml"
     script:
         "../workflow/scripts/synthesize.py"

@@ -10,8 +10,12 @@ rule validate_trial:
     output:
         row="results/validation/{trial}.csv",
         rois="results/validation/{trial}_rois.csv",
+    log:
+        "results/logs/{trial}/validate.log",
     wildcard_constraints:
         trial=names_regex(VALIDATED),
+    conda:
+        "../envs/vessel4d.yaml"
     params:
         options=lambda wildcards: dict(
             trial=wildcards.trial,
@@ -20,10 +24,6 @@ rule validate_trial:
         ),
         trial="{trial}",
         code=stage_digest("validate"),
-    log:
-        "results/logs/{trial}/validate.log",
-    conda:
-        "../envs/vessel4d.yaml"
     script:
         "../workflow/scripts/validate_trial.py"
 
@@ -42,13 +42,13 @@ rule validation_tables:
             for stem in VALIDATION_TABLES
             for ext in ("csv", "tex")
         },
-    params:
-        options=config["validation"],
-        code=stage_digest("tables"),
     log:
         "results/logs/validation_tables.log",
     conda:
         "../envs/vessel4d.yaml"
+    params:
+        options=config["validation"],
+        code=stage_digest("tables"),
     script:
         "../workflow/scripts/validation_tables.py"
 
@@ -65,14 +65,14 @@ rule validate_front:
             caption="../workflow/report/front_validation.rst",
             category="Synthetic validation tables",
         ),
+    log:
+        "results/logs/{trial}/validate_front.log",
     wildcard_constraints:
         trial=names_regex(FRONT_SYNTHETIC),
+    conda:
+        "../envs/vessel4d.yaml"
     params:
         trial="{trial}",
         code=stage_digest("validate_front"),
-    log:
-        "results/logs/{trial}/validate_front.log",
-    conda:
-        "../envs/vessel4d.yaml"
     script:
         "../workflow/scripts/validate_front.py"

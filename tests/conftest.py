@@ -36,9 +36,10 @@ def copy_workflow(dest: Path) -> Path:
     return dest
 
 
-def run_snakemake(workdir: Path, *args: str, timeout: int = 600) -> subprocess.CompletedProcess:
-    """Run snakemake in ``workdir`` with the test interpreter's environment."""
-    env = dict(os.environ)
+def run_snakemake(workdir: Path, *args: str, timeout: int = 600,
+                  env: dict | None = None) -> subprocess.CompletedProcess:
+    """Run snakemake in ``workdir`` with the test interpreter's environment (+ ``env``)."""
+    env = {**os.environ, **(env or {})}
     env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
     return subprocess.run(
         [sys.executable, "-m", "snakemake", "--cores", "2", *args],

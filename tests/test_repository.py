@@ -20,7 +20,7 @@ def test_readme_has_the_two_commands_and_ci_runs_the_test_one():
     commands = _readme_commands()
     assert len(commands) == 2, commands
     main, tests = commands
-    assert main.endswith("snakemake --cores 2")
+    assert "&& snakemake --cores 2 &&" in main and main.endswith("--report results/report.html")
     assert "pytest" in tests and "constraints.txt" in tests
     assert tests in (REPO / ".ci" / "run").read_text()
 

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import hashlib
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -43,10 +46,22 @@ QUICK_FAST = ("--configfile", "config/quick.yaml", "config/fast_reconstruction.y
 def test_quick_study_runs_deterministically_and_reruns_nothing(tmp_path):
     first = copy_workflow(tmp_path / "a")
     second = copy_workflow(tmp_path / "b")
+    # Both checkouts share an output cache: the second takes the synthetic renders and
+    # the reconstruction from it instead of recomputing them.
+    cache = {"SNAKEMAKE_OUTPUT_CACHE": str(tmp_path / "cache")}
+    (tmp_path / "cache").mkdir()
+    logs = {}
     for wd in (first, second):
         (wd / "config" / "fast_reconstruction.yaml").write_text(FAST_RECONSTRUCTION)
-        result = run_snakemake(wd, *QUICK_FAST)
+        result = run_snakemake(wd, *QUICK_FAST, "--cache", env=cache)
         assert result.returncode == 0, result.stderr[-3000:]
+        logs[wd] = result.stdout + result.stderr
+    for output in ("results/trials/synth_pull_3mm/trajectories.h5",
+                   "results/synthetic/synth_pull_3mm/gt.h5"):
+        assert f"Moving output file {output} to cache" in logs[first], output
+        assert f"Moving output file {output} to cache" not in logs[second], output
+        assert f"Symlinking output file {output} from cache" in logs[second], output
+    assert "rule reconstruct:" not in logs[second]
     digests = _digests(first)
     assert "results/trials/tube_pull/metrics.h5" in digests
     assert "results/study_summary.csv" in digests
@@ -75,8 +90,41 @@ def test_quick_study_runs_deterministically_and_reruns_nothing(tmp_path):
     dry = run_snakemake(first, "-n", *QUICK_FAST)
     assert dry.returncode == 0
     assert "Nothing to be done" in dry.stdout + dry.stderr
+    _check_reruns(first, tmp_path)
     _check_front(first)
     _check_reconstruction(first)
+
+
+DOWNSTREAM_OF_TRACK = {"track", "metrics", "trial_videos", "validate_trial", "study_summary",
+                       "condition_comparison", "validation_tables", "all"}
+
+
+def _check_reruns(wd, tmp_path):
+    """Content-addressed reruns (dry runs on the built quick study)."""
+    # Touching inputs without changing them reruns nothing (checksums, profile limit).
+    for path in ("results/trials/tube_pull/trajectories.h5",
+                 "results/trials/synth_pull_3mm/views.h5", "resources/rois/tube.yaml"):
+        (wd / path).touch()
+    dry = run_snakemake(wd, "-n", *QUICK_FAST)
+    assert "Nothing to be done" in dry.stdout + dry.stderr, dry.stdout[-3000:]
+    # A new SCF parameter reruns exactly track and what depends on it, for every trial.
+    (wd / "config" / "scf.yaml").write_text("coherence:\n  alpha: 0.2\n")
+    dry = run_snakemake(wd, "-n", *QUICK_FAST, "config/scf.yaml")
+    assert dry.returncode == 0, dry.stderr[-3000:]
+    jobs = _job_counts(dry.stdout)
+    assert set(jobs) == DOWNSTREAM_OF_TRACK, jobs
+    assert jobs["track"] == 4 and jobs["metrics"] == 4
+    # An edited stage module (its source digest is a param) does the same: a copy of the
+    # package with one comment added to graph/coherence.py shadows the installed one.
+    import shutil
+
+    src = tmp_path / "edited_src"
+    shutil.copytree(Path(__file__).resolve().parents[1] / "src", src)
+    module = src / "vessel4d" / "graph" / "coherence.py"
+    module.write_text(module.read_text() + "\n# an edit\n")
+    dry = run_snakemake(wd, "-n", *QUICK_FAST, env={"PYTHONPATH": str(src)})
+    assert dry.returncode == 0, dry.stderr[-3000:]
+    assert set(_job_counts(dry.stdout)) == DOWNSTREAM_OF_TRACK, dry.stdout[-3000:]
 
 
 def _check_reconstruction(wd):
@@ -195,6 +243,14 @@ def test_synthetic_row_with_unknown_condition(workflow_dir):
            "'stretch' is not one of")
 
 
+@pytest.mark.parametrize("name", ["../escape", "a;rm -rf x", ".hidden"])
+def test_trial_names_cannot_escape_results_or_reach_a_shell(workflow_dir, tube_npy, name):
+    row = _row(tube_npy)
+    row[0] = name
+    _fails(workflow_dir, _sheet(workflow_dir, [row]), "invalid trial sheet", "does not match")
+    assert not (workflow_dir / "results").exists()
+
+
 def test_trial_with_unknown_session(workflow_dir):
     header = HEADER.rstrip("\n") + "\tsession\n"
     row = ["r1", "pull", "recording/", "recording", 1.0, 20, "", "", "nowhere"]
@@ -238,6 +294,14 @@ def test_roi_outside_vessel_leaves_no_metrics(workflow_dir, tube_npy):
     trial = workflow_dir / "results" / "trials" / "t1"
     assert (trial / "tracks.h5").is_file()
     assert not any((trial / n).exists() for n in ("metrics.h5", "metrics.csv", "summary.csv"))
+
+
+def test_rules_are_snakefmt_formatted():
+    from conftest import REPO
+
+    result = subprocess.run([sys.executable, "-m", "snakefmt", "--check", "Snakefile", "rules"],
+                            cwd=REPO, capture_output=True, text=True)
+    assert result.returncode == 0, result.stdout + result.stderr
 
 
 def test_lint_is_clean(workflow_dir):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import sys
+import time
 from typing import Callable
 
 from vessel4d.errors import InputError
@@ -30,11 +31,15 @@ def run_stage(func: Callable, *args, log_path: str | None = None, **kwargs) -> N
     Programming errors are not caught: their traceback is the useful report.
     """
     configure_logging(log_path)
+    start = time.perf_counter()
     try:
         func(*args, **kwargs)
     except InputError as exc:
         logging.getLogger("vessel4d").error("%s", exc)
         raise SystemExit(1) from None
+    # Cached rules cannot have a benchmark file, so the wall time is in every log.
+    logging.getLogger("vessel4d").info("%s finished in %.1f s", getattr(func, "__name__", func),
+                                       time.perf_counter() - start)
 
 
 def run_snakemake_stage(smk, func: Callable, *args, **kwargs) -> None:
