@@ -263,16 +263,19 @@ FIGURE_TRIALS = FIGURE_BULK[:1] + FIGURE_PULLS
 HAS_PULL_VALIDATION = any(validated_condition(t) == "pull" for t in VALIDATED.index)
 
 
+# Trials the comparison may draw from: with conditions "auto", not the synthetic
+# validation sweep (bulk and pull of synthetic and oracle trials).
+VALIDATION_SWEEP = ANALYSED["source_format"].isin(["synthetic", "oracle"]) & ANALYSED[
+    "condition"
+].isin(["bulk", "pull"])
+
+
 def comparison_conditions():
     """The compared conditions (config ``comparison``), reference first; [] for none."""
     wanted = config["comparison"]["conditions"]
     if wanted == "auto":
-        validation = ANALYSED["source_format"].isin(["synthetic", "oracle"]) & ANALYSED[
-            "condition"
-        ].isin(["bulk", "pull"])
-        wanted = list(dict.fromkeys(ANALYSED.loc[~validation, "condition"]))
-        if len(wanted) < 2:
-            return []
+        wanted = list(dict.fromkeys(ANALYSED.loc[~VALIDATION_SWEEP, "condition"]))
+        return wanted if len(wanted) >= 2 else []
     wanted = list(wanted)
     present = set(ANALYSED["condition"])
     absent = [c for c in wanted if c not in present]
@@ -283,14 +286,19 @@ def comparison_conditions():
         )
     if len(wanted) == 1:
         raise WorkflowError(
-            "config comparison.conditions: name at least two conditions " "(or none)"
+            "config comparison.conditions: name at least two conditions (or none)"
         )
     return wanted
 
 
 COMPARED_CONDITIONS = comparison_conditions()
+COMPARABLE = (
+    ANALYSED[~VALIDATION_SWEEP]
+    if config["comparison"]["conditions"] == "auto"
+    else ANALYSED
+)
 COMPARED = [
-    t for t in ANALYSED.index if ANALYSED.loc[t, "condition"] in COMPARED_CONDITIONS
+    t for t in COMPARABLE.index if COMPARABLE.loc[t, "condition"] in COMPARED_CONDITIONS
 ]
 CONDITION_TABLES = [
     "condition_summary.csv",

@@ -142,6 +142,27 @@ def test_sha256_of_folder_changes_with_names_and_content(tmp_path):
     assert len({first, second, third}) == 3
 
 
+def test_sha256_of_folder_is_the_same_through_links_and_snakemake_markers(tmp_path):
+    # A folder output taken from Snakemake's cache is a link into it (or holds links),
+    # and may carry Snakemake's .snakemake_timestamp marker: same content, same digest.
+    real = tmp_path / "cache" / "recording"
+    (real / "cam1").mkdir(parents=True)
+    (real / "cam1" / "000000.png").write_bytes(b"png")
+    (real / "recording.yaml").write_text("fps: 20\n")
+    expected = sha256_path(real)
+    linked_dir = tmp_path / "a" / "recording"
+    linked_dir.parent.mkdir()
+    linked_dir.symlink_to(real, target_is_directory=True)
+    linked_files = tmp_path / "b" / "recording"
+    (linked_files / "cam1").mkdir(parents=True)
+    (linked_files / "cam1" / "000000.png").symlink_to(real / "cam1" / "000000.png")
+    (linked_files / "recording.yaml").symlink_to(real / "recording.yaml")
+    (linked_files / ".snakemake_timestamp").write_bytes(b"")
+    assert sha256_path(linked_dir) == sha256_path(linked_files) == expected
+    (linked_files / "extra.txt").write_text("x")
+    assert sha256_path(linked_files) != expected
+
+
 def test_docs_listing_matches_the_spec():
     from vessel4d.io.formats import spec_markdown
 

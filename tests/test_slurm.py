@@ -38,7 +38,10 @@ def _digests(root):
 def test_tiny_study_on_slurm_matches_the_local_run(tmp_path):
     _cluster_or_skip()
     runs = {}
-    for name, extra in (("local", ()), ("slurm", ("--profile", "profiles/slurm"))):
+    # Faster polling than the profile's cluster-friendly defaults: the jobs here are seconds.
+    fast_polling = ("--seconds-between-status-checks", "2",
+                    "--slurm-init-seconds-before-status-checks", "1")
+    for name, extra in (("local", ()), ("slurm", ("--profile", "profiles/slurm", *fast_polling))):
         wd = copy_workflow(tmp_path / name)
         (wd / "config" / "tiny.tsv").write_text(SHEET)
         result = run_snakemake(wd, *extra, "--config", "trials=config/tiny.tsv", timeout=900)

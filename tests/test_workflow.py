@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -19,9 +20,11 @@ HEADER = "trial\tcondition\tsource\tsource_format\tmm_per_unit\tfps\trois\tcurat
 
 
 def _digests(root):
+    # Follows symlinks: outputs taken from the between-workflow cache are links into it.
+    files = sorted(Path(folder, name) for folder, _, names in
+                   os.walk(root / "results", followlinks=True) for name in names)
     return {p.relative_to(root).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted((root / "results").rglob("*"))
-            if p.is_file() and p.suffix in (".h5", ".csv", ".npy", ".png", ".yaml")}
+            for p in files if p.suffix in (".h5", ".csv", ".npy", ".png", ".yaml")}
 
 
 # A reconstruction schedule of ~45 s (enough bead clusters for every ROI) for the
@@ -61,7 +64,10 @@ def test_quick_study_runs_deterministically_and_reruns_nothing(tmp_path):
         assert f"Moving output file {output} to cache" in logs[first], output
         assert f"Moving output file {output} to cache" not in logs[second], output
         assert f"Symlinking output file {output} from cache" in logs[second], output
-    assert "rule reconstruct:" not in logs[second]
+    # Taken from the cache, the job never ran: its log stays empty.
+    job_log = "results/logs/synth_pull_3mm/reconstruct.log"
+    assert "reconstruct_trial finished in" in (first / job_log).read_text()
+    assert (second / job_log).read_text() == ""
     digests = _digests(first)
     assert "results/trials/tube_pull/metrics.h5" in digests
     assert "results/study_summary.csv" in digests

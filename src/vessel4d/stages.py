@@ -780,7 +780,7 @@ def condition_comparison(study_csv: PathLike, metrics_paths: Sequence[PathLike],
         variant = result.attrs["primary_variant"]
         peak = int(np.argmax(result[f"{variant}/whole_displacement_median_mm"]))
         condition = study.loc[study["trial"] == trial, "condition"].iloc[0]
-        common = {"title": f"{condition}: {trial} (frame {peak})",
+        common = {"title": f"{trial}\n{condition}, frame {peak}",
                   "points": result["rest_positions"], "edges": result["edges"]}
         panels["displacement"].append(
             {**common, "vertex_values": result[f"{variant}/vertex_displacement_mm"][peak]})

@@ -40,16 +40,24 @@ _STR = h5py.string_dtype("utf-8")
 _PER_ITEM_DIMS = {"view", "camera", "frame"}
 
 
+_SNAKEMAKE_MARKER = ".snakemake_timestamp"
+
+
 def sha256_path(path: str | os.PathLike) -> str:
     """SHA-256 hex digest of a file's content, or of a folder's files.
 
     A folder hashes the sorted relative names and contents of every regular file
-    below it, so renaming or editing any file changes the digest.
+    below it, so renaming or editing any file changes the digest. Symlinks are
+    followed (outputs taken from Snakemake's between-workflow cache are links into
+    it), and Snakemake's ``.snakemake_timestamp`` marker of folder outputs, which a
+    cached copy may or may not carry, is not part of the content.
     """
     path = Path(path)
     digest = hashlib.sha256()
     if path.is_dir():
-        for file in sorted(p for p in path.rglob("*") if p.is_file()):
+        files = (Path(folder, name) for folder, _, names in os.walk(path, followlinks=True)
+                 for name in names if name != _SNAKEMAKE_MARKER)
+        for file in sorted(files):
             digest.update(file.relative_to(path).as_posix().encode() + b"\0")
             _update_with_file(digest, file)
     else:
