@@ -163,7 +163,7 @@ def names_regex(table):
     return "|".join(re.escape(name) for name in table.index) or "(?!)"
 
 
-# Names can neither leave results/ (no '/', no leading '.') nor reach a shell: the
+# Names can neither leave the results folder (no slash, no leading dot) nor reach a shell: the
 # schemas enforce the same pattern on the sheets.
 wildcard_constraints:
     trial="[A-Za-z0-9][A-Za-z0-9_.-]*",
