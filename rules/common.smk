@@ -199,6 +199,11 @@ def synthetic_source(trial):
     return row["source"] if row["source_format"] == "oracle" else trial
 
 
+def is_synthetic(trial):
+    """Whether a trial's data are synthetic (marked SYNTHETIC in its outputs)."""
+    return TRIALS.loc[trial, "source_format"] in ("synthetic", "oracle")
+
+
 def rois_input(wildcards):
     row = TRIALS.loc[wildcards.trial]
     if row["source_format"] in ("oracle", "synthetic") and pd.isna(row["rois"]):

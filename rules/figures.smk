@@ -77,14 +77,11 @@ rule condition_comparison:
             conditions=COMPARED_CONDITIONS,
             confidence=config["comparison"]["confidence"],
             replicates={
-                t: sheet_value(TRIALS, t, "replicate")
+                t: r
                 for t in COMPARED
-                if sheet_value(TRIALS, t, "replicate") is not None
+                if (r := sheet_value(TRIALS, t, "replicate")) is not None
             },
-            synthetic=[
-                TRIALS.loc[t, "source_format"] in ("synthetic", "oracle")
-                for t in COMPARED
-            ],
+            synthetic=[is_synthetic(t) for t in COMPARED],
         ),
         code=stage_digest("conditions"),
     script:
@@ -103,8 +100,7 @@ rule trial_videos:
     conda:
         "../envs/vessel4d.yaml"
     params:
-        synthetic=lambda wildcards: TRIALS.loc[wildcards.trial, "source_format"]
-        in ("oracle", "synthetic"),
+        synthetic=lambda wildcards: is_synthetic(wildcards.trial),
         trial="{trial}",
         code=stage_digest("videos"),
     script:

@@ -24,6 +24,19 @@ def tube_npy(tmp_path_factory) -> Path:
     return path
 
 
+def result_digests(root: Path, suffixes=(".h5", ".csv", ".npy", ".png", ".yaml")) -> dict:
+    """SHA-256 of every result file (of ``suffixes``) under ``root/results``, by path.
+
+    Follows symlinks: outputs taken from the between-workflow cache are links into it.
+    """
+    import hashlib
+
+    files = sorted(Path(folder, name) for folder, _, names in
+                   os.walk(root / "results", followlinks=True) for name in names)
+    return {p.relative_to(root).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in files if p.suffix in suffixes}
+
+
 def copy_workflow(dest: Path) -> Path:
     """Copy the workflow (no results) into ``dest`` and return it."""
     dest.mkdir(parents=True, exist_ok=True)

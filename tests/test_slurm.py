@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import hashlib
 import shutil
 import subprocess
 from pathlib import Path
 
 import pytest
 
-from conftest import copy_workflow, run_snakemake
+from conftest import copy_workflow, result_digests, run_snakemake
 
 pytestmark = pytest.mark.workflow
 
@@ -29,12 +28,6 @@ def _cluster_or_skip():
         pytest.skip(f"Slurm is installed but no node is idle: {state.stdout or state.stderr}")
 
 
-def _digests(root):
-    return {p.relative_to(root).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted((root / "results").rglob("*"))
-            if p.is_file() and p.suffix in (".h5", ".csv", ".npy", ".png", ".yaml", ".mp4")}
-
-
 def test_tiny_study_on_slurm_matches_the_local_run(tmp_path):
     _cluster_or_skip()
     runs = {}
@@ -49,6 +42,8 @@ def test_tiny_study_on_slurm_matches_the_local_run(tmp_path):
         runs[name] = (wd, result.stdout + result.stderr)
     slurm_log = runs["slurm"][1]
     assert "SLURM jobid" in slurm_log or "slurm jobid" in slurm_log.lower(), slurm_log[-3000:]
-    local, cluster = _digests(runs["local"][0]), _digests(runs["slurm"][0])
+    suffixes = (".h5", ".csv", ".npy", ".png", ".yaml", ".mp4")
+    local = result_digests(runs["local"][0], suffixes)
+    cluster = result_digests(runs["slurm"][0], suffixes)
     assert "results/trials/tube_pull/metrics.h5" in local
     assert cluster == local

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -12,19 +10,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from conftest import copy_workflow, run_snakemake
+from conftest import copy_workflow, result_digests, run_snakemake
 
 pytestmark = pytest.mark.workflow
 
 HEADER = "trial\tcondition\tsource\tsource_format\tmm_per_unit\tfps\trois\tcuration\n"
-
-
-def _digests(root):
-    # Follows symlinks: outputs taken from the between-workflow cache are links into it.
-    files = sorted(Path(folder, name) for folder, _, names in
-                   os.walk(root / "results", followlinks=True) for name in names)
-    return {p.relative_to(root).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in files if p.suffix in (".h5", ".csv", ".npy", ".png", ".yaml")}
 
 
 # A reconstruction schedule of ~45 s (enough bead clusters for every ROI) for the
@@ -68,7 +58,7 @@ def test_quick_study_runs_deterministically_and_reruns_nothing(tmp_path):
     job_log = "results/logs/synth_pull_3mm/reconstruct.log"
     assert "reconstruct_trial finished in" in (first / job_log).read_text()
     assert (second / job_log).read_text() == ""
-    digests = _digests(first)
+    digests = result_digests(first)
     assert "results/trials/tube_pull/metrics.h5" in digests
     assert "results/study_summary.csv" in digests
     for name in ("gt.h5", "rois.yaml", "preview_views.png", "preview_deformation.png",
@@ -76,7 +66,7 @@ def test_quick_study_runs_deterministically_and_reruns_nothing(tmp_path):
         assert f"results/synthetic/synth_pull_3mm/{name}" in digests, name
     validation = pd.read_csv(first / "results" / "validation" / "synth_pull_3mm_oracle.csv")
     assert validation.loc[0, "source"] == "oracle" and validation.loc[0, "precision_1mm"] >= 0.99
-    assert digests == _digests(second)
+    assert digests == result_digests(second)
     summary = pd.read_csv(first / "results" / "study_summary.csv")
     assert set(summary["trial"]) == {"tube_pull", "tube_bulk", "synth_pull_3mm_oracle",
                                      "synth_pull_3mm"}

@@ -694,12 +694,6 @@ def trial_videos(tracks: PathLike, metrics_path: PathLike, out_displacement: Pat
                       synthetic=synthetic, kind="edge")
 
 
-#: Outputs of :func:`condition_comparison` in its ``out_dir`` (tables) and ``figures_dir``.
-CONDITION_TABLES = ("condition_summary.csv", "condition_summary.tex", "condition_pairs.csv")
-CONDITION_FIGURES = ("condition_bars_displacement.png", "condition_bars_stress.png",
-                     "condition_maps_displacement.png", "condition_maps_stress.png")
-
-
 def condition_comparison(study_csv: PathLike, metrics_paths: Sequence[PathLike],
                          trials: Sequence[str], tables_dir: PathLike, figures_dir: PathLike,
                          *, conditions: Sequence[str], replicates: dict | None = None,
@@ -716,7 +710,9 @@ def condition_comparison(study_csv: PathLike, metrics_paths: Sequence[PathLike],
     trials : sequence of str
         The trials of the compared conditions.
     tables_dir, figures_dir : path-like
-        Destinations of :data:`CONDITION_TABLES` and :data:`CONDITION_FIGURES`.
+        Destinations of ``condition_summary.csv``/``.tex`` and ``condition_pairs.csv``,
+        and of ``condition_bars_{displacement,stress}.png`` and
+        ``condition_maps_{displacement,stress}.png``.
     conditions : sequence of str, keyword-only
         Conditions in display order; the first is the reference of the paired differences.
     replicates : dict, optional, keyword-only
@@ -731,6 +727,7 @@ def condition_comparison(study_csv: PathLike, metrics_paths: Sequence[PathLike],
     from vessel4d import figures, tables
 
     trials = list(trials)
+    replicates = dict(replicates or {})
     synthetic = [False] * len(trials) if synthetic is None else list(synthetic)
     study = pd.read_csv(study_csv)
     study = study[study["trial"].isin(trials) & (study["roi"] != WHOLE_VESSEL)]
@@ -740,8 +737,7 @@ def condition_comparison(study_csv: PathLike, metrics_paths: Sequence[PathLike],
                                                                        "trial"])
                            for c in conditions}
     summary.insert(1, "synthetic", summary["condition"].map(condition_synthetic))
-    pairs = cmp.paired_comparison(study, conditions, dict(replicates or {}),
-                                  confidence=confidence)
+    pairs = cmp.paired_comparison(study, conditions, replicates, confidence=confidence)
     any_synthetic = any(synthetic)
     tables_dir, figures_dir = Path(tables_dir), Path(figures_dir)
     write_csv(summary, tables_dir / "condition_summary.csv")
@@ -755,17 +751,16 @@ def condition_comparison(study_csv: PathLike, metrics_paths: Sequence[PathLike],
                              encoding="utf-8")
 
     rois = list(dict.fromkeys(study["roi"]))
-    for quantity, unit in cmp.QUANTITIES.values():
+    for column, (quantity, unit) in cmp.QUANTITIES.items():
         rows = summary[summary["quantity"] == quantity].set_index(["condition", "roi"])
         groups = {c: rows.loc[c].loc[rois, "mean"].to_numpy() for c in conditions}
         intervals = {c: rows.loc[c].loc[rois, ["ci_low", "ci_high"]].to_numpy()
                      for c in conditions}
-        column = next(k for k, v in cmp.QUANTITIES.items() if v[0] == quantity)
         dots = {}
         for condition in conditions:
             group = study[study["condition"] == condition]
             dots[condition] = {
-                str((replicates or {}).get(trial, trial)):
+                str(replicates.get(trial, trial)):
                     group[group["trial"] == trial].set_index("roi").loc[rois, column].to_numpy()
                 for trial in dict.fromkeys(group["trial"])}
         figures.plot_regional_bars(
