@@ -29,6 +29,26 @@ cluster:
 graph:
   gamma: 0.25
 
+# Automatic curation suggestions, written for every trial as
+# results/trials/<trial>/curation_suggested.yaml (a curation file: review, edit or accept
+# it in `vessel4d curate TRIAL`). An edge is proposed as spanning the gap between two vessel
+# segments when a point along it is farther than max_gap_mm from every t = 0 primitive AND
+# it leaves the t = 0 silhouettes, beyond its endpoints, of two views (by min_outside_px in
+# one and min_second_view_px in another; trials with views only, see docs/curation.md);
+# connected components smaller than min_component_vertices, or farther than
+# max_component_distance_mm from the main one, as extraneous clusters.
+auto_curation:
+  apply: false             # true: trials without a curation file of their own use the suggestions
+  max_gap_mm: 0.5          # distance from the reconstructed surface (mm)
+  min_outside_px: 1.0      # distance outside one view's silhouette (px of the prepared views)
+  min_second_view_px: 0.25 # ... and outside a second view's (one bad mask cannot cut an edge)
+  sample_spacing_mm: 0.1   # points along each edge
+  min_component_vertices: 10
+  max_component_distance_mm: 3.0
+  crop_box_mm: null        # [[xmin, ymin, zmin], [xmax, ymax, zmax]]: keep only this box
+  crop_length_mm: null     # keep this length along the vessel's principal axis ...
+  crop_center_mm: null     # ... centred here (null: the vertices' centroid)
+
 # Spatial coherence filtering of u = x(t) - x(0) on the locked graph (Eqs. 6-8).
 coherence:
   alpha: 0.1               # relaxation towards the weighted neighbour mean

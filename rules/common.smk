@@ -6,6 +6,7 @@ from snakemake.exceptions import WorkflowError
 from snakemake.utils import validate
 
 from vessel4d.provenance import stage_digest
+from vessel4d.study import default_curation_path, default_rois_path
 
 validate(config, "../workflow/schemas/config.schema.yaml")
 
@@ -205,10 +206,15 @@ def is_synthetic(trial):
 
 
 def rois_input(wildcards):
+    """The sheet's ROI file, else resources/rois/<trial>.yaml (the ROI editor's), else
+    the phantom's generated ROIs (vessel4d.study documents the convention)."""
     row = TRIALS.loc[wildcards.trial]
-    if row["source_format"] in ("oracle", "synthetic") and pd.isna(row["rois"]):
-        return f"results/synthetic/{synthetic_source(wildcards.trial)}/rois.yaml"
-    return row["rois"]
+    if not pd.isna(row["rois"]):
+        return row["rois"]
+    edited = default_rois_path(wildcards.trial)
+    if edited.is_file() or row["source_format"] not in ("oracle", "synthetic"):
+        return str(edited)
+    return f"results/synthetic/{synthetic_source(wildcards.trial)}/rois.yaml"
 
 
 def ground_truth(wildcards):
@@ -220,9 +226,32 @@ def validation_source(wildcards):
     return "oracle" if wildcards.trial in ORACLE.index else "4dgs"
 
 
+def user_curation(trial):
+    """The sheet's curation file, else resources/curation/<trial>.yaml if it exists."""
+    value = TRIALS.loc[trial, "curation"]
+    if value is not None and not pd.isna(value):
+        return value
+    edited = default_curation_path(trial)
+    return str(edited) if edited.is_file() else None
+
+
 def curation_input(wildcards):
-    value = TRIALS.loc[wildcards.trial, "curation"]
-    return [] if value is None or pd.isna(value) else [value]
+    """The user's curation file; without one, the automatic suggestions where
+    auto_curation.apply is set; else none."""
+    edited = user_curation(wildcards.trial)
+    if edited:
+        return [edited]
+    if config["auto_curation"]["apply"]:
+        return [f"results/trials/{wildcards.trial}/curation_suggested.yaml"]
+    return []
+
+
+def suggestion_views(wildcards):
+    """views.h5 of the trial (or of an oracle trial's source) for the silhouette test."""
+    trial = wildcards.trial
+    if trial in ORACLE.index:
+        trial = TRIALS.loc[trial, "source"]
+    return [f"results/trials/{trial}/views.h5"] if trial in FRONT.index else []
 
 
 VALIDATION_TABLES = [
@@ -340,6 +369,10 @@ ALL_OUTPUTS = [
     *expand("results/synthetic/{trial}/preview_views.png", trial=SYNTHETIC.index),
     *expand("results/synthetic/{trial}/preview_deformation.png", trial=SYNTHETIC.index),
     *expand("results/validation/{trial}.csv", trial=VALIDATED.index),
+    *expand("results/trials/{trial}/curation_suggested.yaml", trial=ANALYSED.index),
+    *expand("results/trials/{trial}/paraview", trial=ANALYSED.index),
+    *expand("results/trials/{trial}/clusters_t0.ply", trial=ANALYSED.index),
+    *(["results/tables/auto_curation.csv"] if len(VALIDATED) else []),
     *(
         expand("results/tables/{stem}.csv", stem=VALIDATION_TABLES)
         if HAS_PULL_VALIDATION

@@ -38,6 +38,30 @@ rule build_graph:
         "../workflow/scripts/build_graph.py"
 
 
+rule suggest_curation:
+    input:
+        graph="results/trials/{trial}/graph.h5",
+        trajectories="results/trials/{trial}/trajectories.h5",
+        views=suggestion_views,
+    output:
+        suggestions="results/trials/{trial}/curation_suggested.yaml",
+    log:
+        "results/logs/{trial}/suggest_curation.log",
+    conda:
+        "../envs/vessel4d.yaml"
+    params:
+        options={
+            key: value
+            for key, value in config["auto_curation"].items()
+            if key != "apply"
+        },
+        min_opacity=config["filter"]["min_opacity"],
+        trial="{trial}",
+        code=stage_digest("suggest_curation"),
+    script:
+        "../workflow/scripts/suggest_curation.py"
+
+
 rule curate:
     input:
         graph="results/trials/{trial}/graph.h5",

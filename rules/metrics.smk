@@ -26,6 +26,35 @@ rule metrics:
         "../workflow/scripts/metrics.py"
 
 
+rule export_paraview:
+    input:
+        tracks="results/trials/{trial}/tracks.h5",
+        metrics="results/trials/{trial}/metrics.h5",
+        trajectories="results/trials/{trial}/trajectories.h5",
+        clusters="results/trials/{trial}/clusters.h5",
+    output:
+        series=directory("results/trials/{trial}/paraview"),
+        cloud="results/trials/{trial}/clusters_t0.ply",
+    log:
+        "results/logs/{trial}/export_paraview.log",
+    conda:
+        "../envs/vessel4d.yaml"
+    params:
+        variant=config["metrics"]["primary_variant"],
+        trial="{trial}",
+        code=stage_digest("export_vtk"),
+    script:
+        "../workflow/scripts/export_paraview.py"
+
+
+# `snakemake paraview`: the ParaView exports of every analysed trial.
+rule paraview:
+    default_target: False
+    input:
+        expand("results/trials/{trial}/paraview", trial=ANALYSED.index),
+        expand("results/trials/{trial}/clusters_t0.ply", trial=ANALYSED.index),
+
+
 rule study_summary:
     input:
         summaries=expand("results/trials/{trial}/summary.csv", trial=ANALYSED.index),

@@ -28,6 +28,45 @@ rule validate_trial:
         "../workflow/scripts/validate_trial.py"
 
 
+rule validate_curation:
+    input:
+        graph="results/trials/{trial}/graph.h5",
+        suggestions="results/trials/{trial}/curation_suggested.yaml",
+        gt=ground_truth,
+    output:
+        table="results/validation/{trial}_curation.csv",
+    log:
+        "results/logs/{trial}/validate_curation.log",
+    wildcard_constraints:
+        trial=names_regex(VALIDATED),
+    conda:
+        "../envs/vessel4d.yaml"
+    params:
+        trial="{trial}",
+        code=stage_digest("validate_curation"),
+    script:
+        "../workflow/scripts/validate_curation.py"
+
+
+rule auto_curation_table:
+    input:
+        tables=expand("results/validation/{trial}_curation.csv", trial=VALIDATED.index),
+    output:
+        table=report(
+            "results/tables/auto_curation.csv",
+            caption="../workflow/report/auto_curation.rst",
+            category="Synthetic validation tables",
+        ),
+    log:
+        "results/logs/auto_curation_table.log",
+    conda:
+        "../envs/vessel4d.yaml"
+    params:
+        code=stage_digest("tables"),
+    script:
+        "../workflow/scripts/auto_curation_table.py"
+
+
 rule validation_tables:
     input:
         rows=expand("results/validation/{trial}.csv", trial=VALIDATED.index),

@@ -83,3 +83,49 @@ def test_read_curation_errors(tmp_path, text, message):
     path = _write(tmp_path, text, "trial_a.yaml")
     with pytest.raises(InputError, match=rf"trial_a\.yaml.*{message}"):
         read_curation(path)
+
+
+def test_written_curation_reads_back_and_applies_the_same(tmp_path):
+    from vessel4d.graph import Curation, apply_curation
+    from vessel4d.io.regions import write_curation
+
+    rest = np.array([[0.0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0], [1.5, 1, 0]])
+    edges = np.array([[0, 1], [1, 2], [2, 3], [1, 4], [2, 4]])
+    curation = Curation(remove_clusters=rest[[3]], remove_edges=rest[[[1, 4]]],
+                        crop_planes=np.array([[[-0.5, 0, 0], [1.0, 0, 0]]]),
+                        crop_box=np.array([[-1.0, -1, -1], [2.5, 2, 1]]), tolerance_mm=0.1)
+    path = tmp_path / "c.yaml"
+    write_curation(path, curation, header="two lines\nof header")
+    text = path.read_text()
+    assert text.startswith("# two lines\n# of header\n")
+    back = read_curation(path)
+    np.testing.assert_array_equal(back.remove_clusters, curation.remove_clusters)
+    np.testing.assert_array_equal(back.remove_edges, curation.remove_edges)
+    np.testing.assert_array_equal(back.crop_box, curation.crop_box)
+    np.testing.assert_array_equal(back.crop_planes, curation.crop_planes)
+    assert back.tolerance_mm == 0.1
+    result = apply_curation(rest, edges, back)
+    np.testing.assert_array_equal(result.kept_vertices, [0, 1, 2, 4])
+    # Kept: (0,1), (1,2), (2,4) -> re-indexed (0,1), (1,2), (2,3).
+    np.testing.assert_array_equal(result.edges, [[0, 1], [1, 2], [2, 3]])
+    # Positions are rounded to 1e-4 mm; an empty curation is just its tolerance.
+    write_curation(path, Curation(remove_clusters=np.array([[1 / 3, -0.0, 2.0]])))
+    assert "[0.3333, 0.0, 2.0]" in path.read_text()
+    write_curation(path, Curation())
+    assert path.read_text() == "tolerance_mm: 0.5\n"
+
+
+def test_written_rois_read_back_and_bad_rois_are_refused(tmp_path):
+    from vessel4d.io.regions import Roi, write_rois
+
+    rois = [Roi("R1", "M1 mid segment", (0.0, 1.5, -2.25), 3.0),
+            Roi("R2", "bifurcation", (4.0, 0.0, 0.0), 2.5)]
+    path = tmp_path / "rois.yaml"
+    write_rois(path, rois)
+    assert read_rois(path) == rois
+    for bad, message in (([], "at least one"), (rois[:1] * 2, "unique"),
+                         ([Roi("bad name", "x", (0, 0, 0), 1.0)], "letters"),
+                         ([Roi("R9", "x", (0, 0, 0), 0.0)], "positive")):
+        with pytest.raises(InputError, match=message):
+            write_rois(tmp_path / "bad.yaml", bad)
+    assert not (tmp_path / "bad.yaml").exists()

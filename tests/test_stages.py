@@ -144,3 +144,41 @@ def test_roi_outside_vessel_is_a_clear_error_and_writes_nothing(tmp_path, tube_n
         stages.compute_metrics(out / "tracks.h5", far, tmp_path / "m.h5", tmp_path / "m.csv",
                                tmp_path / "s.csv")
     assert not any((tmp_path / n).exists() for n in ("m.h5", "m.csv", "s.csv"))
+
+
+def test_paraview_export_reads_back_as_the_tracks_and_metrics(tmp_path, tube_npy):
+    vtk = pytest.importorskip("vtk")
+    from plyfile import PlyData
+    from vtk.util.numpy_support import vtk_to_numpy
+
+    out = _run(tmp_path, tube_npy)
+    stages.export_paraview(out / "tracks.h5", out / "metrics.h5", out / "trajectories.h5",
+                           out / "clusters.h5", out / "paraview", out / "cloud.ply")
+    tracks = read_artifact(out / "tracks.h5", "tracks")
+    m = read_artifact(out / "metrics.h5", "metrics")
+    files = sorted((out / "paraview").glob("graph_*.vtp"))
+    assert len(files) == len(tracks["time_s"])
+    last = len(files) - 1
+    reader = vtk.vtkXMLPolyDataReader()
+    reader.SetFileName(str(files[last]))
+    reader.Update()
+    poly = reader.GetOutput()
+    np.testing.assert_array_equal(vtk_to_numpy(poly.GetPoints().GetData()),
+                                  tracks["scf/vertices"][last])
+    lines = vtk_to_numpy(poly.GetLines().GetConnectivityArray()).reshape(-1, 2)
+    np.testing.assert_array_equal(lines, tracks["edges"])
+    displacement = vtk_to_numpy(poly.GetPointData().GetArray("displacement_mm"))
+    np.testing.assert_array_equal(displacement,
+                                  tracks["scf/vertices"][last] - tracks["scf/vertices"][0])
+    np.testing.assert_allclose(np.linalg.norm(displacement, axis=1),
+                               m["scf/vertex_displacement_mm"][last], atol=1e-12)
+    stress = vtk_to_numpy(poly.GetCellData().GetArray("abs_stress_mpa"))
+    np.testing.assert_array_equal(stress, np.abs(m["scf/edge_stress_mpa"][last]))
+    stretch = vtk_to_numpy(poly.GetCellData().GetArray("stretch"))
+    np.testing.assert_array_equal(stretch, m["scf/edge_stretch"][last])
+    cloud = PlyData.read(str(out / "cloud.ply"))["vertex"]
+    clusters = read_artifact(out / "clusters.h5", "clusters")
+    trajectories = read_artifact(out / "trajectories.h5", "trajectories")
+    kept = trajectories["positions"][0][clusters["keep"]]
+    np.testing.assert_array_equal(np.column_stack([cloud["x"], cloud["y"], cloud["z"]]), kept)
+    np.testing.assert_array_equal(cloud["cluster"], clusters["labels"][clusters["keep"]])

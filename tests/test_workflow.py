@@ -92,7 +92,7 @@ def test_quick_study_runs_deterministically_and_reruns_nothing(tmp_path):
 
 
 DOWNSTREAM_OF_TRACK = {"track", "metrics", "trial_videos", "validate_trial", "study_summary",
-                       "condition_comparison", "validation_tables", "all"}
+                       "condition_comparison", "validation_tables", "export_paraview", "all"}
 
 
 def _check_reruns(wd, tmp_path):
@@ -110,6 +110,14 @@ def _check_reruns(wd, tmp_path):
     jobs = _job_counts(dry.stdout)
     assert set(jobs) == DOWNSTREAM_OF_TRACK, jobs
     assert jobs["track"] == 4 and jobs["metrics"] == 4
+    # Applying the automatic suggestions reruns curate for the trials without a curation
+    # file of their own (tube_pull has one) and everything downstream of it.
+    (wd / "config" / "apply.yaml").write_text("auto_curation:\n  apply: true\n")
+    dry = run_snakemake(wd, "-n", *QUICK_FAST, "config/apply.yaml")
+    assert dry.returncode == 0, dry.stderr[-3000:]
+    jobs = _job_counts(dry.stdout)
+    assert set(jobs) == DOWNSTREAM_OF_TRACK | {"curate"}, jobs
+    assert jobs["curate"] == 3 and jobs["track"] == 3, jobs
     # An edited stage module (its source digest is a param) does the same: a copy of the
     # package with one comment added to graph/coherence.py shadows the installed one.
     import shutil
@@ -145,6 +153,12 @@ def _check_reconstruction(wd):
     psnr = pd.read_csv(wd / "results" / "trials" / "synth_pull_3mm" / "reconstruction"
                        / "psnr.csv")
     assert psnr["psnr_db"].min() > 20.0
+    # Issue 8's targets for the automatic curation, on the 4DGS graph and the oracle's.
+    scores = pd.read_csv(wd / "results" / "tables" / "auto_curation.csv")
+    scores = scores.set_index(["trial", "label"])["fraction_removed"]
+    for trial in ("synth_pull_3mm", "synth_pull_3mm_oracle"):
+        assert scores[(trial, "outside")] >= 0.90, scores
+        assert 1 - scores[(trial, "true")] >= 0.98, scores
 
 
 def _job_counts(dry_run_stdout):

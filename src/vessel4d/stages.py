@@ -191,6 +191,112 @@ def curate_graph(graph_path: PathLike, out: PathLike, *, curation: PathLike | No
                  inputs=inputs, attrs=attrs)
 
 
+def suggest_curation(graph_path: PathLike, trajectories: PathLike, out: PathLike, *,
+                     views: PathLike | None = None, min_opacity: float = 0.05,
+                     **options) -> None:
+    """Automatic curation suggestions for the t = 0 graph, written as a curation file.
+
+    Parameters
+    ----------
+    graph_path : path-like
+        The uncurated ``graph`` artifact.
+    trajectories : path-like
+        The reconstruction: its t = 0 primitive centres (opacity >= ``min_opacity``,
+        valid at t = 0) sample the surface.
+    out : path-like
+        The suggestion file (``curation_suggested.yaml``), readable by
+        :func:`vessel4d.io.regions.read_curation`.
+    views : path-like, optional
+        The trial's ``views`` artifact: its t = 0 masks and cameras give the
+        silhouette test of spanning edges. Without it no edge is proposed as
+        spanning (see :func:`vessel4d.graph.autocurate.suggest_curation`).
+    **options
+        Keyword arguments of :func:`vessel4d.graph.autocurate.suggest_curation`.
+    """
+    from vessel4d.graph import autocurate
+    from vessel4d.io import open_artifact
+    from vessel4d.io.regions import write_curation
+
+    g = read_artifact(graph_path, "graph")
+    traj = read_artifact(trajectories, "trajectories")
+    rest, edges = g["rest_positions"], g["edges"]
+    support = traj["positions"][0]
+    keep = np.ones(len(support), dtype=bool)
+    if traj.get("opacity") is not None:
+        keep &= traj["opacity"] >= min_opacity
+    if traj.get("valid") is not None:
+        keep &= traj["valid"][0].astype(bool)
+    sampling = {key: options[key] for key in ("sample_spacing_mm", "end_margin_mm")
+                if key in options}
+    outside = None
+    inputs = {"graph": graph_path, "trajectories": trajectories}
+    if views:
+        with open_artifact(views, "views") as v:
+            outside = autocurate.edge_silhouette_excess(
+                rest, edges, v["masks"][:, 0], v["K"][:], v["R_cam_world"][:],
+                v["t_cam_world"][:], spacing_mm=sampling.get("sample_spacing_mm", 0.1),
+                end_margin_mm=sampling.get("end_margin_mm", 0.0))
+        inputs["views"] = views
+    else:
+        log.warning("%s: no views, so no spanning-edge suggestions (the silhouette test "
+                    "needs the masks)", graph_path)
+    crop = {key: (None if options.get(key) is None else np.asarray(options[key], float))
+            for key in ("crop_box_mm", "crop_center_mm", "crop_axis")}
+    result = autocurate.suggest_curation(
+        rest, edges, support[keep], outside_px=outside,
+        **{**options, **crop})
+    summary = result.summary
+    log.info("curation suggestions: %s", summary)
+    header = "\n".join([
+        "Automatic curation suggestions (vessel4d suggest_curation), position-keyed.",
+        f"graph: {os.fspath(graph_path)}",
+        f"{summary['spanning_edges']} spanning edges ({summary['spanning_test']}), "
+        f"{summary['extraneous_clusters']} extraneous clusters of {summary['vertices']} "
+        f"vertices / {summary['edges']} edges.",
+        "Review them with `vessel4d curate TRIAL`; they are applied only with",
+        "auto_curation.apply: true, where a trial has no curation file of its own.",
+    ])
+    write_curation(out, result.curation, header=header)
+
+
+def validate_curation(graph_path: PathLike, suggestions: PathLike, gt_path: PathLike,
+                      out_csv: PathLike, *, trial: str, outside_tolerance_mm: float = 0.5,
+                      lumen_tolerance_mm: float = 0.5) -> None:
+    """Score automatic curation suggestions against a synthetic trial's true surface.
+
+    Each edge of the uncurated graph is labelled from the true t = 0 phantom
+    (:func:`vessel4d.validation.curation.label_edges`) and the suggestions are
+    applied exactly as the curate stage would; the CSV gives, per label, how many
+    edges there are and how many the suggestions remove.
+    """
+    from vessel4d.io.regions import read_curation
+    from vessel4d.validation.curation import curation_scores, face_normals, label_edges
+
+    g = read_artifact(graph_path, "graph")
+    gt = read_artifact(gt_path, "synthetic-gt")
+    rest, edges = g["rest_positions"], np.sort(g["edges"].astype(np.int64), axis=1)
+    normals = face_normals(gt["mesh/vertices"][0], gt["mesh/faces"])[gt["surface/face_index"]]
+    labels = label_edges(rest, edges, gt["surface/points"][0], normals,
+                         outside_tolerance_mm=outside_tolerance_mm,
+                         lumen_tolerance_mm=lumen_tolerance_mm)
+    result = graph.apply_curation(rest, edges, read_curation(suggestions))
+    # The curated edges in the uncurated graph's vertex indices.
+    kept = {tuple(e) for e in np.sort(result.kept_vertices[result.edges], axis=1).tolist()}
+    removed = np.array([tuple(e) not in kept for e in edges.tolist()], dtype=bool)
+    table = curation_scores(labels, removed)
+    table.insert(0, "trial", trial)
+    table["vertices"] = len(rest)
+    table["vertices_removed"] = len(rest) - len(result.kept_vertices)
+    write_csv(table, out_csv)
+
+
+def auto_curation_table(tables: Sequence[PathLike], out_csv: PathLike) -> None:
+    """Stack the per-trial curation scores (:func:`validate_curation`) into one table."""
+    if not tables:
+        raise InputError("auto_curation_table: no per-trial curation scores given")
+    write_csv(pd.concat([pd.read_csv(path) for path in tables], ignore_index=True), out_csv)
+
+
 def track_graph(
     trajectories: PathLike,
     clusters: PathLike,
@@ -228,6 +334,54 @@ def track_graph(
                 "eps": eps},
         inputs={"trajectories": trajectories, "clusters": clusters, "graph": graph_path},
     )
+
+
+def export_paraview(tracks: PathLike, metrics_path: PathLike, trajectories: PathLike,
+                    clusters: PathLike, out_dir: PathLike, out_ply: PathLike, *,
+                    variant: str = "scf") -> None:
+    """The tracked graph as a ParaView time series, and the t = 0 cluster cloud as PLY.
+
+    Parameters
+    ----------
+    tracks, metrics_path : path-like
+        The trial's ``tracks`` and ``metrics`` artifacts (same locked graph).
+    trajectories, clusters : path-like
+        The primitives and their t = 0 clustering (the PLY: kept primitives at t = 0,
+        their colour and cluster id, -1 for DBSCAN noise).
+    out_dir : path-like
+        Folder of ``graph.pvd`` + ``graph_NN.vtp`` (:func:`vessel4d.io.vtk.write_vtk_series`):
+        points = tracked vertices (mm); lines = edges; point data ``displacement_mm``
+        (x(t) - x(0), vector) and ``displacement_magnitude_mm``; cell data ``stretch``,
+        ``stress_mpa`` (signed sigma_e) and ``abs_stress_mpa``.
+    out_ply : path-like
+        The cluster cloud.
+    variant : {"scf", "raw"}
+        Which tracks.
+    """
+    from vessel4d.io.vtk import write_point_cloud_ply, write_vtk_series
+
+    if variant not in VARIANTS:
+        raise InputError(f"export_paraview: variant must be one of {VARIANTS}, got {variant!r}")
+    tr = read_artifact(tracks, "tracks")
+    m = read_artifact(metrics_path, "metrics")
+    vertices = tr[f"{variant}/vertices"]
+    if not np.array_equal(tr["edges"], m["edges"]) or vertices.shape[1] != len(m["rest_positions"]):
+        raise InputError(f"{metrics_path}: its graph is not the one of {tracks} "
+                         f"(rerun the metrics stage)")
+    stress = m[f"{variant}/edge_stress_mpa"]
+    write_vtk_series(
+        out_dir, tr["time_s"], vertices, tr["edges"],
+        point_data={"displacement_mm": vertices - vertices[:1],
+                    "displacement_magnitude_mm": m[f"{variant}/vertex_displacement_mm"]},
+        cell_data={"stretch": m[f"{variant}/edge_stretch"], "stress_mpa": stress,
+                   "abs_stress_mpa": np.abs(stress)},
+    )
+    traj = read_artifact(trajectories, "trajectories")
+    cl = read_artifact(clusters, "clusters")
+    keep = cl["keep"].astype(bool)
+    write_point_cloud_ply(out_ply, traj["positions"][0][keep],
+                          colors=np.clip(traj["colors"][keep], 0.0, 1.0),
+                          scalars={"cluster": cl["labels"][keep].astype(np.float32)})
 
 
 def _roi_indices(rest, rois, rois_path, edges):

@@ -106,6 +106,32 @@ properties:
     properties:
       gamma: {type: number}
     required: [gamma]
+  auto_curation:
+    type: object
+    additionalProperties: false
+    properties:
+      apply: {type: boolean}
+      max_gap_mm: {type: number, exclusiveMinimum: 0}
+      min_outside_px: {type: number, minimum: 0}
+      min_second_view_px: {type: number}
+      sample_spacing_mm: {type: number, exclusiveMinimum: 0}
+      min_component_vertices: {type: integer, minimum: 1}
+      max_component_distance_mm: {type: number, exclusiveMinimum: 0}
+      crop_box_mm:
+        oneOf:
+          - {type: "null"}
+          - type: array
+            minItems: 2
+            maxItems: 2
+            items: {type: array, minItems: 3, maxItems: 3, items: {type: number}}
+      crop_length_mm:
+        oneOf: [{type: "null"}, {type: number, exclusiveMinimum: 0}]
+      crop_center_mm:
+        oneOf:
+          - {type: "null"}
+          - {type: array, minItems: 3, maxItems: 3, items: {type: number}}
+    required: [apply, max_gap_mm, min_outside_px, min_second_view_px, sample_spacing_mm, min_component_vertices,
+               max_component_distance_mm, crop_box_mm, crop_length_mm, crop_center_mm]
   coherence:
     type: object
     additionalProperties: false
@@ -191,4 +217,4 @@ properties:
       n_frames: {type: integer, minimum: 2}
       seed: {type: integer, minimum: 0}
     required: [n_frames, seed]
-required: [trials, sessions, ingest, calibration, segmentation, views, reconstruction, filter, cluster, graph, coherence, stress, metrics, synthetic, oracle, validation, comparison, example]
+required: [trials, sessions, ingest, calibration, segmentation, views, reconstruction, filter, cluster, graph, auto_curation, coherence, stress, metrics, synthetic, oracle, validation, comparison, example]

@@ -166,3 +166,104 @@ def read_curation(path: str | os.PathLike) -> Curation:
         tolerance_mm=float(tolerance),
         source=str(path),
     )
+
+
+def _rounded(array: np.ndarray, decimals: int):
+    """Nested lists of plain floats (-0.0 -> 0.0), each innermost triple a :class:`_Flow`."""
+    values = (np.round(np.asarray(array, dtype=np.float64), decimals) + 0.0).tolist()
+
+    def flow(item):
+        if item and isinstance(item[0], list):
+            return [flow(x) for x in item]
+        return _Flow(item)
+
+    return flow(values)
+
+
+class _Flow(list):
+    """A list YAML writes on one line (a position, an edge's endpoint pair)."""
+
+
+class _Dumper(yaml.SafeDumper):
+    pass
+
+
+_Dumper.add_representer(
+    _Flow, lambda dumper, data: dumper.represent_sequence("tag:yaml.org,2002:seq", data,
+                                                           flow_style=True))
+
+
+def _dump_yaml(path: str | os.PathLike, doc: dict, header: str) -> None:
+    from vessel4d.io.artifact import atomic_path
+
+    text = yaml.dump(doc, Dumper=_Dumper, sort_keys=False, default_flow_style=False, width=100)
+    comment = "".join(f"# {line}\n".replace("# \n", "#\n") for line in header.splitlines())
+    with atomic_path(path) as tmp:
+        tmp.write_text(comment + text, encoding="utf-8")
+
+
+def curation_document(curation: Curation, *, decimals: int = 4) -> dict:
+    """The YAML mapping of a curation (the inverse of :func:`read_curation`)."""
+    doc: dict = {"tolerance_mm": float(curation.tolerance_mm)}
+    if len(curation.remove_clusters):
+        doc["remove_clusters"] = _rounded(curation.remove_clusters, decimals)
+    if len(curation.remove_edges):
+        doc["remove_edges"] = [_Flow(pair) for pair in _rounded(curation.remove_edges, decimals)]
+    crop: dict = {}
+    if curation.crop_box is not None:
+        box = _rounded(curation.crop_box, decimals)
+        crop["box"] = {"min": box[0], "max": box[1]}
+    if len(curation.crop_planes):
+        crop["planes"] = [{"point": p, "normal": n}
+                          for p, n in _rounded(curation.crop_planes, decimals)]
+    if crop:
+        doc["crop"] = crop
+    return doc
+
+
+def write_curation(path: str | os.PathLike, curation: Curation, *, header: str = "",
+                   decimals: int = 4) -> None:
+    """Write a curation file atomically; :func:`read_curation` reads it back.
+
+    Parameters
+    ----------
+    path : path-like
+        Destination (``.yaml``).
+    curation : Curation
+        Positions in mm.
+    header : str, optional
+        Text written as ``#`` comment lines above the YAML (provenance, counts).
+    decimals : int, optional
+        Positions are rounded to this many decimals (1e-4 mm), far below any
+        matching tolerance, so the file stays short and diffs stay readable.
+    """
+    _dump_yaml(path, curation_document(curation, decimals=decimals), header)
+
+
+def write_rois(path: str | os.PathLike, rois: list[Roi], *, header: str = "",
+               decimals: int = 4) -> None:
+    """Write an ROI file atomically; :func:`read_rois` reads it back.
+
+    Raises
+    ------
+    InputError
+        No ROI, a malformed name, duplicate names or a non-positive radius (the
+        file would not read back).
+    """
+    if not rois:
+        raise InputError(f"{path}: an ROI file needs at least one ROI")
+    names = [roi.name for roi in rois]
+    for name in names:
+        if not _NAME.match(name):
+            raise InputError(f"{path}: ROI name {name!r} must be letters, digits, '_', '.', '-'")
+    if len(set(names)) != len(names):
+        raise InputError(f"{path}: ROI names must be unique, got {names}")
+    entries = []
+    for roi in rois:
+        if not (math.isfinite(roi.radius_mm) and roi.radius_mm > 0):
+            raise InputError(f"{path}: ROI {roi.name}: radius_mm must be positive, "
+                             f"got {roi.radius_mm!r}")
+        entries.append({"name": roi.name, "label": roi.label,
+                        "center_mm": _rounded(roi.center_mm, decimals),
+                        "radius_mm": round(float(roi.radius_mm), decimals)})
+    _dump_yaml(path, {"rois": entries}, header)

@@ -1,0 +1,14 @@
+"""Snakemake adapter: automatic curation suggestions (vessel4d.stages.suggest_curation)."""
+from vessel4d import stages
+from vessel4d.runner import run_snakemake_stage
+
+run_snakemake_stage(
+    snakemake,
+    stages.suggest_curation,
+    snakemake.input.graph,
+    snakemake.input.trajectories,
+    snakemake.output.suggestions,
+    views=snakemake.input.views[0] if snakemake.input.views else None,
+    min_opacity=snakemake.params.min_opacity,
+    **snakemake.params.options,
+)

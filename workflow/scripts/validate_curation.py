@@ -1,0 +1,13 @@
+"""Snakemake adapter: score curation suggestions on the true surface (vessel4d.stages.validate_curation)."""
+from vessel4d import stages
+from vessel4d.runner import run_snakemake_stage
+
+run_snakemake_stage(
+    snakemake,
+    stages.validate_curation,
+    snakemake.input.graph,
+    snakemake.input.suggestions,
+    snakemake.input.gt,
+    snakemake.output.table,
+    trial=snakemake.params.trial,
+)
