@@ -101,3 +101,40 @@ def test_front_commands_from_renders_to_views(tmp_path):
     assert (tmp_path / "rec" / "psnr.csv").is_file()
     bad = _cli("calibrate", "--images", "cam1", "--out", str(tmp_path / "x.h5"), check=False)
     assert bad.returncode != 0 and "NAME=VALUE" in bad.stderr
+
+
+def test_export_vtk_of_a_trial_in_a_workflow_checkout(tmp_path):
+    from vessel4d import stages
+
+    root = tmp_path / "study"
+    (root / "config").mkdir(parents=True)
+    (root / "config" / "config.yaml").write_text("trials: config/t.tsv\n")
+    (root / "config" / "t.tsv").write_text(
+        "trial\tcondition\tsource\tsource_format\tmm_per_unit\tfps\trois\tcuration\n"
+        "tube\tbulk\ttube.npy\tnpy-xyzrgb\t1.0\t10\trois.yaml\t\n")
+    npy, trial = root / "tube.npy", root / "results" / "trials" / "tube"
+    _cli("example-tube", "--condition", "bulk", "--magnitude-mm", "5", "--frames", "4",
+         "--out", str(npy))
+    _cli("import", str(npy), "--format", "npy-xyzrgb", "--fps", "10", "--out",
+         str(trial / "trajectories.h5"))
+    (root / "rois.yaml").write_text("rois:\n  - {name: A, center_mm: [0, 0, 0], radius_mm: 6}\n")
+    # Before the analysis: a clear message, nothing written.
+    early = _cli("export-vtk", "tube", "--workdir", str(root), check=False)
+    assert early.returncode != 0 and "tracks.h5" in early.stderr and "snakemake" in early.stderr
+    assert not (trial / "paraview").exists()
+    _cli("analyze", str(trial / "trajectories.h5"), "--rois", str(root / "rois.yaml"),
+         "--out", str(trial))
+    done = _cli("export-vtk", "tube", "--workdir", str(root))
+    assert "graph.pvd" in done.stdout
+    # The same bytes as the stage the workflow's rule calls.
+    stages.export_paraview(*(trial / name for name in ("tracks.h5", "metrics.h5",
+                                                       "trajectories.h5", "clusters.h5")),
+                           tmp_path / "direct", tmp_path / "direct.ply")
+    written = sorted(p.name for p in (trial / "paraview").iterdir())
+    assert written == sorted(p.name for p in (tmp_path / "direct").iterdir())
+    assert len(written) == 5 and "graph.pvd" in written
+    for name in written:
+        assert (trial / "paraview" / name).read_bytes() == (tmp_path / "direct" / name).read_bytes()
+    assert (trial / "clusters_t0.ply").read_bytes() == (tmp_path / "direct.ply").read_bytes()
+    unknown = _cli("export-vtk", "nope", "--workdir", str(root), check=False)
+    assert unknown.returncode == 1 and "no trial 'nope'" in unknown.stderr

@@ -45,6 +45,16 @@ def test_trial_files_follow_the_sheet_then_the_conventions(tmp_path):
     assert trial_files("synth", workdir=root).rois == root / "resources/rois/synth.yaml"
 
 
+def test_trial_files_read_the_sheet_through_the_config_overlay(tmp_path):
+    root = _checkout(tmp_path)
+    (root / "config" / "study.yaml").write_text("coherence: {alpha: 0.2}\n")
+    assert trial_files("own", workdir=root, configfile="config/study.yaml").curation == \
+        root / "my/curation.yaml"
+    (root / "config" / "other.tsv").write_text(SHEET.replace("own\t", "mine\t"))
+    (root / "config" / "other.yaml").write_text("trials: config/other.tsv\n")
+    assert trial_files("mine", workdir=root, configfile="config/other.yaml").trial == "mine"
+
+
 def test_trial_files_errors_name_the_file(tmp_path):
     root = _checkout(tmp_path)
     with pytest.raises(InputError, match=r"t\.tsv: no trial 'nope'; trials: tube_pull"):

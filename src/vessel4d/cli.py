@@ -14,6 +14,9 @@ Examples
     vessel4d ingest recording/ --start-s 0.3 --out frames.h5
     vessel4d segment frames.h5 --out masks.h5
     vessel4d views frames.h5 masks.h5 calibration.h5 --size-px 1200 --out views.h5
+    vessel4d export-vtk tube_pull                # ParaView time series
+    vessel4d curate tube_pull --port 8080        # browser editor: docs/editor.md
+    vessel4d rois tube_pull
 """
 
 from __future__ import annotations
@@ -170,6 +173,66 @@ def _export_dnerf(args) -> None:
               scale_mm_per_unit=args.mm_per_unit)
 
 
+def _export_vtk(args) -> None:
+    from vessel4d.study import trial_files
+
+    files = trial_files(args.trial, workdir=args.workdir, configfile=args.configfile)
+    out = Path(args.out) if args.out else files.trial_dir
+    inputs = [files.artifact(name) for name in
+              ("tracks.h5", "metrics.h5", "trajectories.h5", "clusters.h5")]
+    missing = [str(path) for path in inputs if not path.is_file()]
+    if missing:
+        raise SystemExit(f"vessel4d export-vtk: {', '.join(missing)} not found; run snakemake "
+                         f"for trial {args.trial!r} first")
+    run_stage(stages.export_paraview, *inputs, out / "paraview", out / "clusters_t0.ply",
+              variant=args.variant)
+    print(f"wrote {out / 'paraview' / 'graph.pvd'} (open it in ParaView) and "
+          f"{out / 'clusters_t0.ply'}")
+
+
+def _editor(args) -> None:
+    """Serve the curation or ROI editor of a trial until Ctrl+C (viser is optional)."""
+    import time
+
+    try:
+        from vessel4d.editor.curate_ui import open_curation_editor
+        from vessel4d.editor.rois_ui import open_roi_editor
+    except ImportError as exc:
+        raise SystemExit(f"vessel4d {args.command}: the editor needs viser "
+                         f"(pip install 'vessel4d[editor]'): {exc}") from None
+    opener = open_curation_editor if args.command == "curate" else open_roi_editor
+    editor = None
+
+    def open_editor():
+        nonlocal editor
+        editor = opener(args.trial, workdir=args.workdir, configfile=args.configfile,
+                        host=args.host, port=args.port)
+
+    run_stage(open_editor)
+    port = editor.server.get_port()
+    print(f"vessel4d {args.command}: editing trial {args.trial!r}; open {editor.url}\n"
+          f"  from another machine: ssh -L {port}:localhost:{port} <this host>, then open "
+          f"http://localhost:{port}\n  Ctrl+C stops the editor (save first).", flush=True)
+    try:
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        editor.stop()
+
+
+def _editor_parser(sub, name: str, help_text: str) -> None:
+    p = sub.add_parser(name, help=help_text)
+    p.add_argument("trial", help="a row of the study's trial sheet")
+    p.add_argument("--workdir", default=".", help="the workflow directory (default: .)")
+    p.add_argument("--configfile", default="config/config.yaml",
+                   help="study config relative to --workdir; its 'trials' key names the sheet")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to bind (default 127.0.0.1: this machine only; use SSH "
+                        "port forwarding from elsewhere)")
+    p.add_argument("--port", type=int, default=8080)
+    p.set_defaults(func=_editor)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="vessel4d", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"vessel4d {__version__}")
@@ -305,6 +368,21 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("inspect", help="print an artifact's format, params and datasets")
     p.add_argument("artifact")
     p.set_defaults(func=_inspect)
+
+    p = sub.add_parser("export-vtk", help="a trial's tracked graph as a ParaView time series "
+                                          "(.pvd + .vtp) and its t = 0 cluster cloud (.ply)")
+    p.add_argument("trial", help="a row of the study's trial sheet (analysed by snakemake)")
+    p.add_argument("--workdir", default=".", help="the workflow directory (default: .)")
+    p.add_argument("--configfile", default="config/config.yaml",
+                   help="study config relative to --workdir; its 'trials' key names the sheet")
+    p.add_argument("--variant", choices=("scf", "raw"), default="scf", help="which tracks")
+    p.add_argument("--out", help="folder for paraview/ and clusters_t0.ply "
+                                 "(default: results/trials/TRIAL, where the workflow puts them)")
+    p.set_defaults(func=_export_vtk)
+
+    _editor_parser(sub, "curate", "browser editor of a trial's curation file (t = 0 graph; "
+                                  "docs/editor.md)")
+    _editor_parser(sub, "rois", "browser editor of a trial's ROI file (docs/editor.md)")
     return parser
 
 

@@ -102,8 +102,15 @@ def trial_files(trial: str, *, workdir: str | os.PathLike = ".",
     config_path = workdir / configfile
     if not config_path.is_file():
         raise InputError(f"{config_path}: config file not found (pass --configfile)")
-    with open(config_path, encoding="utf-8") as fh:
-        config = yaml.safe_load(fh) or {}
+    # As Snakemake does: the workflow's own config/config.yaml, overridden by --configfile.
+    config: dict = {}
+    for path in dict.fromkeys([workdir / "config" / "config.yaml", config_path]):
+        if path.is_file():
+            with open(path, encoding="utf-8") as fh:
+                loaded = yaml.safe_load(fh) or {}
+            if not isinstance(loaded, dict):
+                raise InputError(f"{path}: expected a YAML mapping of config keys")
+            config.update(loaded)
     sheet_path = workdir / str(config.get("trials", "config/trials.tsv"))
     sheet = _read_sheet(sheet_path)
     if trial not in sheet.index:
