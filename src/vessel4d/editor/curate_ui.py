@@ -261,11 +261,7 @@ class CurationEditor(GraphView):
                 f"and {s['edges_deleted']} edges deleted, {s['vertices_cropped']} clusters "
                 "cropped.\nPositions are rest positions at t = 0 in mm.")
             write_curation(self.curation_path, curation, header=header, decimals=DECIMALS)
-            name = self.relative(self.curation_path)
-            self.message(f"**Saved** `{name}`.")
-            self.dry_run_text.content = "_Asking `snakemake -n` what the next run will do..._"
-        print(f"vessel4d curate: wrote {self.curation_path}", flush=True)
-        self.start_dry_run()
+        self.saved(self.curation_path, "curate")
         return True
 
 

@@ -196,11 +196,7 @@ class RoiEditor(GraphView):
                       f"(vessel4d {vessel4d.__version__}); see docs/editor.md.\n"
                       "Spheres on the t = 0 graph: centre and radius in mm.")
             write_rois(self.target_path, rois, header=header)
-            name = self.relative(self.target_path)
-            self.message(f"**Saved** `{name}`.")
-            self.dry_run_text.content = "_Asking `snakemake -n` what the next run will do..._"
-        print(f"vessel4d rois: wrote {self.target_path}", flush=True)
-        self.start_dry_run()
+        self.saved(self.target_path, "rois")
         return True
 
 

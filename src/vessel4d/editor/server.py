@@ -229,6 +229,14 @@ class GraphView:
 
     # ---------------------------------------------------------------- dry run
 
+    def saved(self, path: Path, command: str) -> None:
+        """Report a written file (panel and terminal) and ask Snakemake what it reruns."""
+        with self.lock:
+            self.message(f"**Saved** `{self.relative(path)}`.")
+            self.dry_run_text.content = "_Asking `snakemake -n` what the next run will do..._"
+        print(f"vessel4d {command}: wrote {path}", flush=True)
+        self.start_dry_run()
+
     def start_dry_run(self) -> None:
         """Run ``snakemake -n`` in the background and show its result when it is done."""
         with self.lock:
