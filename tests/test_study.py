@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import shutil
+
 import numpy as np
 import pytest
 
@@ -87,3 +89,17 @@ def test_workflow_picks_up_a_curation_file_at_the_conventional_path(tmp_path):
     assert curated.attrs["curated"]
     assert len(curated["rest_positions"]) == len(rest) - 1
     assert not np.isclose(curated["rest_positions"], rest[0]).all(axis=1).any()
+
+
+def test_an_empty_rois_cell_reads_the_trials_own_roi_file(workflow_dir):
+    sheet = SHEET.splitlines()[0] + "\n" + SHEET.splitlines()[1].replace(
+        "resources/rois/tube.yaml", "") + "\n"
+    (workflow_dir / "config" / "tiny.tsv").write_text(sheet)
+    target = "results/trials/tube_pull/metrics.h5"
+    dry = run_snakemake(workflow_dir, "-n", target, "--config", "trials=config/tiny.tsv")
+    assert dry.returncode != 0
+    assert "resources/rois/tube_pull.yaml" in dry.stdout + dry.stderr
+    shutil.copy(workflow_dir / "resources/rois/tube.yaml",
+                workflow_dir / "resources/rois/tube_pull.yaml")
+    dry = run_snakemake(workflow_dir, "-n", target, "--config", "trials=config/tiny.tsv")
+    assert dry.returncode == 0, dry.stderr[-3000:]

@@ -30,7 +30,7 @@ properties:
     description: frame rate (Hz); required unless the source carries frame times
   rois:
     type: string
-    description: ROI definition file (resources/rois/*.yaml)
+    description: ROI definition file; empty = resources/rois/<trial>.yaml (or a synthetic trial's own)
   magnitude_mm:
     type: number
     minimum: 0
@@ -68,7 +68,8 @@ allOf:
       properties:
         source_format: {enum: [trajectories-h5, ply-4dgs, npy-xyzrgb]}
     then:
-      required: [source, mm_per_unit, rois]
+      # rois may be empty: resources/rois/<trial>.yaml is then read (vessel4d.study).
+      required: [source, mm_per_unit]
   - if:
       properties:
         source_format: {enum: [ply-4dgs, npy-xyzrgb]}
