@@ -6,7 +6,7 @@ from snakemake.exceptions import WorkflowError
 from snakemake.utils import validate
 
 from vessel4d.provenance import stage_digest
-from vessel4d.study import default_curation_path, default_rois_path
+from vessel4d.study import rois_file, user_curation_file
 
 validate(config, "../workflow/schemas/config.schema.yaml")
 
@@ -207,14 +207,15 @@ def is_synthetic(trial):
 
 def rois_input(wildcards):
     """The sheet's ROI file, else resources/rois/<trial>.yaml (the ROI editor's), else
-    the phantom's generated ROIs (vessel4d.study documents the convention)."""
-    row = TRIALS.loc[wildcards.trial]
-    if not pd.isna(row["rois"]):
-        return row["rois"]
-    edited = default_rois_path(wildcards.trial)
-    if edited.is_file() or row["source_format"] not in ("oracle", "synthetic"):
-        return str(edited)
-    return f"results/synthetic/{synthetic_source(wildcards.trial)}/rois.yaml"
+    the phantom's generated ROIs (vessel4d.study.rois_file)."""
+    trial = wildcards.trial
+    return str(
+        rois_file(
+            trial,
+            sheet_value(TRIALS, trial, "rois"),
+            synthetic_source=synthetic_source(trial) if is_synthetic(trial) else None,
+        )
+    )
 
 
 def ground_truth(wildcards):
@@ -226,21 +227,14 @@ def validation_source(wildcards):
     return "oracle" if wildcards.trial in ORACLE.index else "4dgs"
 
 
-def user_curation(trial):
-    """The sheet's curation file, else resources/curation/<trial>.yaml if it exists."""
-    value = TRIALS.loc[trial, "curation"]
-    if value is not None and not pd.isna(value):
-        return value
-    edited = default_curation_path(trial)
-    return str(edited) if edited.is_file() else None
-
-
 def curation_input(wildcards):
     """The user's curation file; without one, the automatic suggestions where
     auto_curation.apply is set; else none."""
-    edited = user_curation(wildcards.trial)
+    edited = user_curation_file(
+        wildcards.trial, sheet_value(TRIALS, wildcards.trial, "curation")
+    )
     if edited:
-        return [edited]
+        return [str(edited)]
     if config["auto_curation"]["apply"]:
         return [f"results/trials/{wildcards.trial}/curation_suggested.yaml"]
     return []

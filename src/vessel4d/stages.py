@@ -65,6 +65,21 @@ def import_trajectories(
     )
 
 
+def _primitives_at_t0(trajectories: PathLike) -> dict:
+    """Frame 0 of a ``trajectories`` artifact, read without loading the other frames.
+
+    Returns ``positions`` (N, 3) mm, ``colors`` (N, 3), and ``opacity`` (N,) and
+    ``valid`` (N,) or None where the file has none.
+    """
+    from vessel4d.io import open_artifact
+
+    with open_artifact(trajectories, "trajectories") as traj:
+        opacity, valid = traj.get("opacity"), traj.get("valid")
+        return {"positions": traj["positions"][0], "colors": traj["colors"][:],
+                "opacity": None if opacity is None else opacity[:],
+                "valid": None if valid is None else valid[0].astype(bool)}
+
+
 def cluster_trajectories(
     trajectories: PathLike,
     out: PathLike,
@@ -145,9 +160,9 @@ def cluster_trajectories(
 def build_graph(trajectories: PathLike, clusters: PathLike, out: PathLike, *,
                 gamma: float = 0.25) -> None:
     """Cluster centroids at t = 0 and their pruned Delaunay graph (``graph`` artifact)."""
-    traj = read_artifact(trajectories, "trajectories")
+    positions = _primitives_at_t0(trajectories)["positions"]
     cl = read_artifact(clusters, "clusters")
-    rest, _ = graph.track_clusters(traj["positions"][:1], cl["labels"], valid=cl["valid"][:1])
+    rest, _ = graph.track_clusters(positions[None], cl["labels"], valid=cl["valid"][:1])
     rest = rest[0]
     pruning = graph.prune_edges(rest, graph.delaunay_candidates(rest), gamma=gamma)
     log.info("Delaunay: %d candidate edges, kept %d (d <= %.3f mm)", pruning.n_candidates,
@@ -218,32 +233,28 @@ def suggest_curation(graph_path: PathLike, trajectories: PathLike, out: PathLike
     from vessel4d.io.regions import write_curation
 
     g = read_artifact(graph_path, "graph")
-    traj = read_artifact(trajectories, "trajectories")
+    t0 = _primitives_at_t0(trajectories)
     rest, edges = g["rest_positions"], g["edges"]
-    support = traj["positions"][0]
-    keep = np.ones(len(support), dtype=bool)
-    if traj.get("opacity") is not None:
-        keep &= traj["opacity"] >= min_opacity
-    if traj.get("valid") is not None:
-        keep &= traj["valid"][0].astype(bool)
-    sampling = {key: options[key] for key in ("sample_spacing_mm", "end_margin_mm")
-                if key in options}
+    keep = np.ones(len(t0["positions"]), dtype=bool)
+    if t0["opacity"] is not None:
+        keep &= t0["opacity"] >= min_opacity
+    if t0["valid"] is not None:
+        keep &= t0["valid"]
     outside = None
-    inputs = {"graph": graph_path, "trajectories": trajectories}
     if views:
         with open_artifact(views, "views") as v:
+            # Sampled like the surface gaps (autocurate.suggest_curation's defaults).
             outside = autocurate.edge_silhouette_excess(
                 rest, edges, v["masks"][:, 0], v["K"][:], v["R_cam_world"][:],
-                v["t_cam_world"][:], spacing_mm=sampling.get("sample_spacing_mm", 0.1),
-                end_margin_mm=sampling.get("end_margin_mm", 0.0))
-        inputs["views"] = views
+                v["t_cam_world"][:], spacing_mm=options.get("sample_spacing_mm", 0.1),
+                end_margin_mm=options.get("end_margin_mm", 0.0))
     else:
         log.warning("%s: no views, so no spanning-edge suggestions (the silhouette test "
                     "needs the masks)", graph_path)
     crop = {key: (None if options.get(key) is None else np.asarray(options[key], float))
             for key in ("crop_box_mm", "crop_center_mm", "crop_axis")}
     result = autocurate.suggest_curation(
-        rest, edges, support[keep], outside_px=outside,
+        rest, edges, t0["positions"][keep], outside_px=outside,
         **{**options, **crop})
     summary = result.summary
     log.info("curation suggestions: %s", summary)
@@ -376,11 +387,11 @@ def export_paraview(tracks: PathLike, metrics_path: PathLike, trajectories: Path
         cell_data={"stretch": m[f"{variant}/edge_stretch"], "stress_mpa": stress,
                    "abs_stress_mpa": np.abs(stress)},
     )
-    traj = read_artifact(trajectories, "trajectories")
+    t0 = _primitives_at_t0(trajectories)
     cl = read_artifact(clusters, "clusters")
     keep = cl["keep"].astype(bool)
-    write_point_cloud_ply(out_ply, traj["positions"][0][keep],
-                          colors=np.clip(traj["colors"][keep], 0.0, 1.0),
+    write_point_cloud_ply(out_ply, t0["positions"][keep],
+                          colors=np.clip(t0["colors"][keep], 0.0, 1.0),
                           scalars={"cluster": cl["labels"][keep].astype(np.float32)})
 
 

@@ -38,6 +38,39 @@ def default_rois_path(trial: str) -> Path:
     return ROIS_DIR / f"{trial}.yaml"
 
 
+def rois_file(trial: str, cell: str | None, *, synthetic_source: str | None = None,
+              workdir: str | os.PathLike = ".") -> Path:
+    """The ROI file the workflow reads for a trial (relative to ``workdir``).
+
+    Parameters
+    ----------
+    trial : str
+    cell : str or None
+        The sheet's ``rois`` cell (empty or None: not given).
+    synthetic_source : str, optional
+        For synthetic and oracle trials, the synthetic trial whose generated
+        ``rois.yaml`` is the fallback; None for every other trial.
+    workdir : path-like, optional
+        Where ``resources/`` is looked for.
+    """
+    if cell:
+        return Path(cell)
+    edited = default_rois_path(trial)
+    if synthetic_source is None or (Path(workdir) / edited).is_file():
+        return edited
+    return Path("results/synthetic") / synthetic_source / "rois.yaml"
+
+
+def user_curation_file(trial: str, cell: str | None, *,
+                       workdir: str | os.PathLike = ".") -> Path | None:
+    """The user's curation file the workflow reads: the sheet's cell, else
+    ``resources/curation/<trial>.yaml`` when it exists, else None."""
+    if cell:
+        return Path(cell)
+    edited = default_curation_path(trial)
+    return edited if (Path(workdir) / edited).is_file() else None
+
+
 @dataclass(frozen=True)
 class TrialFiles:
     """Paths of one trial in a workflow checkout (all absolute).
@@ -116,17 +149,13 @@ def trial_files(trial: str, *, workdir: str | os.PathLike = ".",
     if trial not in sheet.index:
         raise InputError(f"{sheet_path}: no trial {trial!r}; trials: {', '.join(sheet.index)}")
     row = sheet.loc[trial]
-    curation = row.get("curation", "") or str(default_curation_path(trial))
+    curation = row.get("curation", "") or default_curation_path(trial)
+    synthetic = None
+    if row.get("source_format") in ("synthetic", "oracle"):
+        synthetic = row["source"] if row["source_format"] == "oracle" else trial
     rois_cell = row.get("rois", "")
-    if rois_cell:
-        rois = rois_target = Path(rois_cell)
-    else:
-        rois_target = default_rois_path(trial)
-        if (workdir / rois_target).is_file():
-            rois = rois_target
-        else:
-            source = row["source"] if row.get("source_format") == "oracle" else trial
-            rois = Path("results/synthetic") / source / "rois.yaml"
+    rois = rois_file(trial, rois_cell, synthetic_source=synthetic, workdir=workdir)
+    rois_target = Path(rois_cell) if rois_cell else default_rois_path(trial)
     return TrialFiles(trial=trial, workdir=workdir,
                       trial_dir=workdir / "results" / "trials" / trial,
                       curation=workdir / curation, rois=workdir / rois,

@@ -178,8 +178,11 @@ def edge_silhouette_excess(rest_positions: np.ndarray, edges: np.ndarray, masks:
         return np.zeros((len(masks), 0))
     samples, edge_of = edge_samples(rest_positions, edges, spacing_mm=spacing_mm,
                                     end_margin_mm=end_margin_mm)
-    along = silhouette_distance(masks, K, R_cam_world, t_cam_world, samples)
-    ends = silhouette_distance(masks, K, R_cam_world, t_cam_world, rest_positions)
+    # One call for samples and endpoints: each view's distance transform is computed once.
+    rest = np.asarray(rest_positions, dtype=np.float64).reshape(-1, 3)
+    distance = silhouette_distance(masks, K, R_cam_world, t_cam_world,
+                                   np.vstack([samples, rest]))
+    along, ends = distance[:, :len(samples)], distance[:, len(samples):]
     excess = np.empty((len(masks), len(edges)))
     for v in range(len(masks)):
         endpoint = np.maximum(np.maximum(ends[v, edges[:, 0]], ends[v, edges[:, 1]]), 0.0)
