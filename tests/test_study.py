@@ -36,7 +36,10 @@ def test_trial_files_follow_the_sheet_then_the_conventions(tmp_path):
     assert files.curation == root / "resources/curation/tube_pull.yaml"
     assert files.rois == files.rois_target == root / "resources/rois/tube.yaml"
     assert files.artifact("graph.h5") == root / "results/trials/tube_pull/graph.h5"
-    assert trial_files("own", workdir=root).curation == root / "my/curation.yaml"
+    own = trial_files("own", workdir=root)
+    assert own.curation == root / "my/curation.yaml"
+    # An imported trial without a ROI cell reads (and the editor writes) its own file.
+    assert own.rois == own.rois_target == root / "resources/rois/own.yaml"
     synth = trial_files("synth", workdir=root)
     assert synth.rois == root / "results/synthetic/synth/rois.yaml"
     assert synth.rois_target == root / "resources/rois/synth.yaml"
