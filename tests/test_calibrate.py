@@ -188,8 +188,9 @@ def test_marker_partly_cut_by_the_border_under_uneven_light():
         truth = true_order(det.grid, uv)
         res = resolve_order(img, det.grid, board, camera=f"cam{c + 1}")
         assert (res.order, res.source) == (truth, "marker")
-        visible = [s for s in res.marker_scores.values() if np.isfinite(s)]
-        assert max(visible) >= 0.5
+        # The border cuts the dot (radius 3 mm, 0.47 squares): about half of it is left.
+        (blob,) = res.marker.blobs
+        assert blob.touches_border and 0.1 < blob.area_squares < 0.4, blob.area_squares
 
 
 @pytest.mark.parametrize("colour, rgb, corner", [

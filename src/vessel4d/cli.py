@@ -103,7 +103,8 @@ def _calibrate(args) -> None:
     options = dict(inner_corners=args.board, square_mm=args.square_mm, marker=args.marker,
                    first_square=args.first_square,
                    order_overrides=_key_values(args.order, "--order"),
-                   intrinsics=args.intrinsics, distortion=args.distortion, refine=args.refine)
+                   intrinsics=args.intrinsics, distortion=args.distortion, refine=args.refine,
+                   accept_implausible=args.accept_implausible)
     out = Path(args.out)
     report = {}
     if args.report_dir:
@@ -292,14 +293,19 @@ def build_parser() -> argparse.ArgumentParser:
                                     "videos, or <camera>/ image folders")
     p.add_argument("--board", type=_board, default=(7, 5), help="inner corners, e.g. 7x5")
     p.add_argument("--square-mm", type=float, default=7.74375)
-    p.add_argument("--first-square", choices=("black", "white"), default="black",
-                   help="colour of the square at the board's (-x, -y) corner")
+    p.add_argument("--first-square", choices=("auto", "black", "white"), default="auto",
+                   help="colour of the square at the board's (-x, -y) corner (auto: inferred "
+                        "from the marked views)")
     p.add_argument("--marker", help="colour of the orientation dot (blue, red, green, ...)")
     p.add_argument("--order", nargs="+", metavar="CAM=ORDER",
                    help="explicit corner order per camera: identity, rot180, flip_lr, flip_ud")
     p.add_argument("--intrinsics", choices=("auto", "shared", "per-camera"), default="auto")
     p.add_argument("--distortion", default="plain5")
     p.add_argument("--refine", action="store_true", help="joint least-squares refinement")
+    p.add_argument("--accept-implausible", action="store_true",
+                   help="keep a rig that fails the plausibility checks (two cameras in one "
+                        "place, a camera on the wrong side of the board, a view far off the "
+                        "shared model) instead of stopping with an error")
     p.add_argument("--report-dir", help="write corners.png, rig.png and cameras.csv here")
     p.add_argument("--out", required=True, help="calibration.h5")
     p.set_defaults(func=_calibrate)

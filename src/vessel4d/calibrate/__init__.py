@@ -1,38 +1,44 @@
 """Multi-camera chessboard calibration (``calibration.h5``).
 
-Array-level pieces: :class:`Board`, :func:`detect_corners`, :func:`resolve_order`
-(with :func:`apply_order`, :func:`colour_candidates`, :func:`marker_scores`,
-:func:`prior_order`), :func:`calibrate_cameras`, :func:`refine_calibration`,
-:func:`rms_per_camera`, :func:`calibrate_views`. File-level stage:
-:func:`calibrate_session`. See ``docs/calibration.md``.
+Array-level pieces: :class:`Board`, :func:`detect_corners`, :func:`find_marker`,
+:func:`resolve_order` (with :func:`apply_order`, :func:`colour_candidates`,
+:func:`first_square_vote`, :func:`prior_order`), :func:`calibrate_cameras`,
+:func:`refine_calibration`, :func:`rms_per_camera`, :func:`check_rig`,
+:func:`calibrate_views`. File-level stage: :func:`calibrate_session`. See
+``docs/calibration.md``.
 """
 
 from vessel4d.calibrate.board import MARKER_CORNERS, MARKER_HUES, Board
 from vessel4d.calibrate.detect import (
+    DETECTORS,
     Detection,
     detect_charuco,
     detect_corners,
     planarity_residual,
     subpixel_window,
 )
+from vessel4d.calibrate.marker import MarkerBlob, MarkerFinding, find_marker, marker_mask
 from vessel4d.calibrate.order import (
     ORDERS,
     OrderResolution,
     apply_order,
-    board_homography,
     colour_candidates,
-    marker_scores,
+    first_square_vote,
+    order_handedness,
     prior_order,
     resolve_order,
 )
+from vessel4d.calibrate.plausibility import RigProblem, check_rig
 from vessel4d.calibrate.solve import (
     DISTORTION_MODELS,
     Calibration,
     calibrate_cameras,
     refine_calibration,
     rms_per_camera,
+    rms_per_view,
 )
 from vessel4d.calibrate.stage import (
+    ImplausibleRigError,
     SessionCalibration,
     calibrate_folder,
     calibrate_session,
@@ -41,6 +47,7 @@ from vessel4d.calibrate.stage import (
 )
 
 __all__ = [
+    "DETECTORS",
     "DISTORTION_MODELS",
     "MARKER_CORNERS",
     "MARKER_HUES",
@@ -48,23 +55,31 @@ __all__ = [
     "Board",
     "Calibration",
     "Detection",
+    "ImplausibleRigError",
+    "MarkerBlob",
+    "MarkerFinding",
     "OrderResolution",
+    "RigProblem",
     "SessionCalibration",
     "apply_order",
-    "board_homography",
     "calibrate_cameras",
     "calibrate_folder",
     "calibrate_session",
     "calibrate_views",
+    "check_rig",
     "colour_candidates",
     "detect_charuco",
     "detect_corners",
-    "marker_scores",
+    "find_marker",
+    "first_square_vote",
+    "marker_mask",
+    "order_handedness",
     "planarity_residual",
     "prior_order",
     "refine_calibration",
     "resolve_order",
     "rms_per_camera",
+    "rms_per_view",
     "subpixel_window",
     "write_report",
 ]

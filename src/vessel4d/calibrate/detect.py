@@ -1,18 +1,28 @@
 """Chessboard corner detection with fallbacks and sub-pixel refinement.
 
-The detector tries, in order, until one succeeds (each for both pattern
-orientations, ``(nx, ny)`` then ``(ny, nx)``):
+The detector tries, in order, until one returns a planar grid (each for both
+pattern orientations, ``(nx, ny)`` then ``(ny, nx)``):
 
-1. ``cv2.findChessboardCornersSB`` with ``CALIB_CB_NORMALIZE_IMAGE`` (fast, robust
-   to blur and uneven light);
-2. the same with ``CALIB_CB_EXHAUSTIVE`` (slower, finds boards near the image edge
-   and strongly foreshortened ones);
-3. the same with ``CALIB_CB_ACCURACY`` added (slower still; its corners survive very
-   oblique views where the plain exhaustive search returns corners pixels off);
-4. the exhaustive search on a CLAHE-equalised image (locally uneven lighting, dim
-   translucent boards seen from below);
-5. the classic ``cv2.findChessboardCorners`` with ``CALIB_CB_ADAPTIVE_THRESH |
-   CALIB_CB_NORMALIZE_IMAGE``.
+1. ``sb``: ``cv2.findChessboardCornersSB`` with ``CALIB_CB_NORMALIZE_IMAGE`` (fast,
+   robust to blur and uneven light; finds every synthetic render);
+2. ``classic``: the classic ``cv2.findChessboardCorners`` with no flags (one global
+   threshold). On the real photographs of the paper's rig (1360 px tiles, squares of
+   ~100 px, paper texture and glare) it is the detector that finds all three boards,
+   in 0.1 s each, where the SB search finds none of them;
+3. ``classic-adaptive``: the classic detector with ``CALIB_CB_ADAPTIVE_THRESH |
+   CALIB_CB_NORMALIZE_IMAGE`` (OpenCV's default flags: locally uneven lighting);
+4. ``sb-downscaled``, ``classic-downscaled``: the same on the image downscaled by 2,
+   then 4 (``cv2.INTER_AREA``), the corners mapped back to full resolution
+   (``u = (u_s + 0.5) / s - 0.5``) and refined there. Both detectors are tuned for
+   squares of tens of pixels; large, softly focused squares of a high-resolution
+   camera are found after downscaling;
+5. ``sb-exhaustive``: SB with ``CALIB_CB_EXHAUSTIVE`` (slower, finds boards near the
+   image edge and strongly foreshortened ones);
+6. ``sb-accurate``: the same with ``CALIB_CB_ACCURACY`` added (slower still; its
+   corners survive very oblique views where the plain exhaustive search returns
+   corners pixels off);
+7. ``sb-clahe``: the exhaustive search on a CLAHE-equalised image (dim translucent
+   boards seen from below).
 
 Every found grid is checked for planarity: a board is a plane, so its corners obey
 one homography (up to lens distortion). A grid whose largest residual from the
@@ -21,13 +31,14 @@ the next detector tried (on a 20-degree-tilted board seen at grazing angle the
 exhaustive SB search returned corners 6 px off, spacing 25 px); if every detector's
 grid fails, the most planar one is returned with a warning.
 
-Why ``cornerSubPix`` after the SB detector, although SB corners are already
+Why ``cornerSubPix`` after every detector, although SB corners are already
 sub-pixel: on anti-aliased renders of the paper's rig the SB corners are off the
 true corners by 0.15 px RMS (0.10 px with ``CALIB_CB_ACCURACY``, at 5x the time);
 the gradient-orthogonality refinement of ``cornerSubPix`` with a window of about a
 quarter of the corner spacing brings this to 0.02-0.03 px (measured against the
-analytic corners; see ``docs/calibration.md``). The refinement is applied to the
-output of every detector, so that all cameras get the same corner estimator.
+analytic corners; see ``docs/calibration.md``). The same refinement, at full
+resolution, follows every detector, so that all cameras get the same corner
+estimator.
 """
 
 from __future__ import annotations
@@ -38,7 +49,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-__all__ = ["Detection", "detect_charuco", "detect_corners", "planarity_residual", "subpixel_window"]
+__all__ = ["DETECTORS", "Detection", "detect_charuco", "detect_corners", "planarity_residual", "subpixel_window"]
 
 # cornerSubPix stops after this many iterations or when a corner moves < eps px.
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 100, 1e-4)
@@ -50,6 +61,8 @@ _WINDOW_MIN, _WINDOW_MAX = 2, 15
 _CHARUCO_WINDOW_FRACTION = 0.1
 # Largest homography residual accepted, as a fraction of the median corner spacing.
 _MAX_PLANAR_RESIDUAL = 0.1
+# A downscaled detection needs at least this many pixels along the image's short side.
+_MIN_DOWNSCALED_PX = 160
 
 log = logging.getLogger("vessel4d")
 
@@ -65,8 +78,8 @@ class Detection:
         indices are adjacent board corners, but which board corner is ``[0, 0]``
         is up to the detector (see :mod:`vessel4d.calibrate.order`).
     method : str
-        The detector that succeeded (e.g. ``"sb"``, ``"sb-exhaustive"``,
-        ``"sb-clahe"``, ``"classic"``), with ``"+transposed"`` when the board was
+        The detector that succeeded (one of :data:`DETECTORS`, e.g. ``"sb"``,
+        ``"classic"``, ``"sb-half"``), with ``"+transposed"`` when the board was
         found with the swapped pattern size.
     subpix_window : int
         Half window of the ``cornerSubPix`` refinement in px (0: not refined).
@@ -95,12 +108,45 @@ def _gray(image: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(gray)
 
 
+def _downscaled(find, factor: int):
+    """``find`` on the image downscaled by ``factor``, corners mapped back to full size."""
+    def run(gray, pattern):
+        h, w = gray.shape
+        if min(h, w) // factor < _MIN_DOWNSCALED_PX:
+            return False, None
+        small = cv2.resize(gray, (w // factor, h // factor), interpolation=cv2.INTER_AREA)
+        found, corners = find(small, pattern)
+        if not found or corners is None:
+            return False, None
+        # Pixel centres at integers in both images: u + 0.5 = factor (u_s + 0.5).
+        sx, sy = w / (w // factor), h / (h // factor)
+        corners = corners.astype(np.float64)
+        corners[..., 0] = (corners[..., 0] + 0.5) * sx - 0.5
+        corners[..., 1] = (corners[..., 1] + 0.5) * sy - 0.5
+        return True, corners
+    return run
+
+
 def _detectors():
+    """(name, find(gray, pattern) -> (found, corners)) in the order they are tried."""
     sb = cv2.CALIB_CB_NORMALIZE_IMAGE
-    classic = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+    adaptive = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
     clahe = cv2.createCLAHE(clipLimit=3.0, tileGridSize=(8, 8))
+
+    def find_sb(g, p):
+        return cv2.findChessboardCornersSB(g, p, flags=sb)
+
+    def find_classic(g, p):
+        return cv2.findChessboardCorners(g, p, flags=0)
+
     return (
-        ("sb", lambda g, p: cv2.findChessboardCornersSB(g, p, flags=sb)),
+        ("sb", find_sb),
+        ("classic", find_classic),
+        ("classic-adaptive", lambda g, p: cv2.findChessboardCorners(g, p, flags=adaptive)),
+        ("sb-half", _downscaled(find_sb, 2)),
+        ("classic-half", _downscaled(find_classic, 2)),
+        ("sb-quarter", _downscaled(find_sb, 4)),
+        ("classic-quarter", _downscaled(find_classic, 4)),
         ("sb-exhaustive",
          lambda g, p: cv2.findChessboardCornersSB(g, p, flags=sb | cv2.CALIB_CB_EXHAUSTIVE)),
         ("sb-accurate",
@@ -109,8 +155,11 @@ def _detectors():
         ("sb-clahe",
          lambda g, p: cv2.findChessboardCornersSB(clahe.apply(g), p,
                                                   flags=sb | cv2.CALIB_CB_EXHAUSTIVE)),
-        ("classic", lambda g, p: cv2.findChessboardCorners(g, p, flags=classic)),
     )
+
+
+#: Detector names in the order :func:`detect_corners` tries them.
+DETECTORS = tuple(name for name, _ in _detectors())
 
 
 def subpixel_window(grid: np.ndarray, *, fraction: float = _WINDOW_FRACTION) -> int:

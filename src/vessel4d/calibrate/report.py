@@ -19,8 +19,12 @@ from vessel4d.figures import pyplot, save_png
 __all__ = ["CSV_COLUMNS", "plot_corners", "plot_rig", "write_report_csv"]
 
 CSV_COLUMNS = ("camera", "rms_px", "center_x_mm", "center_y_mm", "center_z_mm",
-               "distance_to_board_origin_mm", "corner_order", "order_source", "n_views")
+               "distance_to_board_origin_mm", "corner_order", "order_source", "n_views",
+               "detector", "marker", "marker_distance_squares", "first_square_seen",
+               "problems")
 _DPI = 150
+_MARK = "#00e0ff"
+_IGNORED = "#ff8000"
 
 
 def _grid_shape(n: int) -> tuple[int, int]:
@@ -35,12 +39,13 @@ def plot_corners(
     reprojected: np.ndarray,
     path: str | os.PathLike,
     *,
-    marker_uv: np.ndarray | None = None,
+    markers: Sequence | None = None,
     labels: Sequence[str] | None = None,
+    flagged: Sequence[str] = (),
     title: str = "Calibration: detected (o) and reprojected (+) corners",
     dpi: int = _DPI,
 ) -> None:
-    """One panel per camera: the reference view cropped to the board.
+    """One panel per camera: the reference view cropped to the board and its mark.
 
     Parameters
     ----------
@@ -51,28 +56,36 @@ def plot_corners(
         Corners in board order, px.
     path : path-like
         Output PNG.
-    marker_uv : ndarray, shape (C, 2), optional
-        Predicted marker centre per camera (NaN: none), drawn as a ring.
+    markers : sequence (C) of MarkerFinding or None, optional
+        The mark found per camera: its outline and centroid (cyan), a line to the
+        outer corner it was assigned to (yellow star); blobs that lost at another
+        corner in orange.
     labels : sequence (C) of str, optional
         Extra panel text (e.g. RMS, order and its source).
+    flagged : sequence of str
+        Cameras with a rig problem: panel title in red.
     title : str
     dpi : int
     """
     plt = pyplot()
     C = len(images)
     rows, cols = _grid_shape(C)
-    fig, axes = plt.subplots(rows, cols, figsize=(2.4 * cols, 2.4 * rows + 0.4), squeeze=False)
+    fig, axes = plt.subplots(rows, cols, figsize=(2.6 * cols, 2.6 * rows + 0.5), squeeze=False)
     for k, ax in enumerate(axes.ravel()):
         ax.set_axis_off()
         if k >= C:
             continue
         img = images[k]
         det, rep = np.asarray(detected[k]), np.asarray(reprojected[k])
-        pts = det[np.isfinite(det).all(axis=1)]
+        mark = None if markers is None else markers[k]
+        pts = [det[np.isfinite(det).all(axis=1)]]
+        if mark is not None:
+            pts += [np.asarray(b.contour) for b in tuple(mark.blobs) + tuple(mark.ignored)]
+        pts = np.vstack(pts)
         ax.imshow(img, interpolation="nearest")
         if len(pts):
             lo, hi = pts.min(axis=0), pts.max(axis=0)
-            pad = 0.35 * float(max(hi - lo)) + 10
+            pad = 0.15 * float(max(hi - lo)) + 10
             ax.set_xlim(max(lo[0] - pad, -0.5), min(hi[0] + pad, img.shape[1] - 0.5))
             ax.set_ylim(min(hi[1] + pad, img.shape[0] - 0.5), max(lo[1] - pad, -0.5))
         ax.plot(det[:, 0], det[:, 1], "o", ms=3, mfc="none", mec="#00c000", mew=0.7)
@@ -80,12 +93,21 @@ def plot_corners(
         # The first corner and the corner path show the resolved order at a glance.
         ax.plot(det[:, 0], det[:, 1], "-", lw=0.4, color="#ffb000")
         ax.plot(det[0, 0], det[0, 1], "s", ms=6, mfc="none", mec="#ff00ff", mew=1.2)
-        if marker_uv is not None and np.isfinite(marker_uv[k]).all():
-            ax.plot(marker_uv[k][0], marker_uv[k][1], "o", ms=10, mfc="none", mec="#00e0ff",
-                    mew=1.2)
+        if mark is not None:
+            for blob in mark.ignored:
+                loop = np.vstack([blob.contour, blob.contour[:1]])
+                ax.plot(loop[:, 0], loop[:, 1], "--", lw=0.8, color=_IGNORED)
+            for blob in mark.blobs:
+                loop = np.vstack([blob.contour, blob.contour[:1]])
+                ax.plot(loop[:, 0], loop[:, 1], "-", lw=1.0, color=_MARK)
+            if np.isfinite(mark.centroid_uv).all():
+                (cu, cv), (ku, kv) = mark.centroid_uv, mark.corner_uv
+                ax.plot([cu, ku], [cv, kv], "-", lw=0.9, color="#ffff00")
+                ax.plot(cu, cv, "x", ms=5, color=_MARK, mew=1.2)
+                ax.plot(ku, kv, "*", ms=9, mfc="#ffff00", mec="k", mew=0.5)
         text = names[k] if labels is None else f"{names[k]}  {labels[k]}"
-        ax.set_title(text, fontsize=8)
-    fig.suptitle(title, fontsize=9)
+        ax.set_title(text, fontsize=7, color="#d00000" if names[k] in flagged else "k")
+    fig.suptitle(title, fontsize=8)
     fig.tight_layout()
     save_png(fig, path, dpi)
     plt.close(fig)
@@ -111,11 +133,12 @@ def plot_rig(
     path: str | os.PathLike,
     *,
     board_outline: np.ndarray | None = None,
+    flagged: Sequence[str] = (),
     frustum_mm: float = 40.0,
     title: str = "Calibrated rig (world = board at the reference pose, mm)",
     dpi: int = _DPI,
 ) -> None:
-    """3-D view of the camera frusta, their names and the board with its axes.
+    """The camera frusta and the board in 3-D, with a top (x-y) and a side (x-z) view.
 
     Parameters
     ----------
@@ -128,34 +151,49 @@ def plot_rig(
         Output PNG.
     board_outline : ndarray, shape (4, 3), optional
         Outer corners of the squared area (drawn as a closed polygon).
+    flagged : sequence of str
+        Cameras with a rig problem, drawn in red.
     frustum_mm : float
         Depth of the drawn frusta, mm.
     title : str
     dpi : int
     """
     plt = pyplot()
-    fig = plt.figure(figsize=(6.0, 5.4))
-    ax = fig.add_subplot(projection="3d")
-    pts = [np.asarray(board_corners)]
-    ax.scatter(*np.asarray(board_corners).T, s=3, color="k")
-    if board_outline is not None:
-        loop = np.vstack([board_outline, board_outline[:1]])
+    fig = plt.figure(figsize=(9.6, 4.2))
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    top = fig.add_subplot(2, 2, 2)
+    side = fig.add_subplot(2, 2, 4)
+    corners = np.asarray(board_corners)
+    pts = [corners]
+    ax.scatter(*corners.T, s=3, color="k")
+    loop = None if board_outline is None else np.vstack([board_outline, board_outline[:1]])
+    if loop is not None:
         ax.plot(*loop.T, color="k", lw=1.0)
-    span = float(np.ptp(np.asarray(board_corners)[:, :2], axis=0).max())
+        top.plot(loop[:, 0], loop[:, 1], color="k", lw=1.0)
+        side.plot(loop[:, 0], loop[:, 2], color="k", lw=1.5)
+    span = float(np.ptp(corners[:, :2], axis=0).max())
     for axis, colour, label in ((0, "r", "x"), (1, "g", "y"), (2, "b", "z")):
         d = np.zeros(3)
         d[axis] = 0.6 * span
         ax.quiver(0, 0, 0, *d, color=colour, lw=1.5, arrow_length_ratio=0.15)
         ax.text(*(1.1 * d), label, color=colour, fontsize=8)
+    centres = []
     for c in range(len(names)):
+        colour = "#d00000" if names[c] in flagged else "#3060c0"
         centre, far = _frustum(K[c], R_cam_world[c], t_cam_world[c], image_size[c], frustum_mm)
+        centres.append(centre)
         pts += [centre[None], far]
         for p in far:
-            ax.plot(*np.stack([centre, p]).T, color="#3060c0", lw=0.6)
-        ax.plot(*np.vstack([far, far[:1]]).T, color="#3060c0", lw=0.8)
+            ax.plot(*np.stack([centre, p]).T, color=colour, lw=0.6)
+        ax.plot(*np.vstack([far, far[:1]]).T, color=colour, lw=0.8)
         # Top image edge in a second colour: shows each camera's roll.
         ax.plot(*far[:2].T, color="#e07000", lw=1.5)
-        ax.text(*centre, f" {names[c]}", fontsize=7)
+        ax.text(*centre, f" {names[c]}", fontsize=7, color=colour)
+        for view, (i, j) in ((top, (0, 1)), (side, (0, 2))):
+            view.plot([centre[i], 0.0], [centre[j], 0.0], ":", lw=0.6, color=colour)
+            view.plot(centre[i], centre[j], "o", ms=4, color=colour)
+            view.annotate(names[c], (centre[i], centre[j]), textcoords="offset points",
+                          xytext=(3, 3), fontsize=7, color=colour)
     allp = np.vstack(pts)
     mid = 0.5 * (allp.min(axis=0) + allp.max(axis=0))
     half = 0.5 * float(np.ptp(allp, axis=0).max())
@@ -167,7 +205,16 @@ def plot_rig(
     ax.set_ylabel("y (mm)", fontsize=8)
     ax.set_zlabel("z (mm)", fontsize=8)
     ax.tick_params(labelsize=7)
-    ax.set_title(title, fontsize=9)
+    ax.set_title(title, fontsize=8)
+    for view, ylabel, name in ((top, "y (mm)", "top view (board plane)"),
+                               (side, "z (mm)", "side view (+z: unmirrored side)")):
+        view.set_aspect("equal", adjustable="datalim")
+        view.axhline(0.0, color="0.7", lw=0.5)
+        view.axvline(0.0, color="0.7", lw=0.5)
+        view.set_ylabel(ylabel, fontsize=8)
+        view.set_title(name, fontsize=8)
+        view.tick_params(labelsize=7)
+    side.set_xlabel("x (mm)", fontsize=8)
     fig.tight_layout()
     save_png(fig, path, dpi)
     plt.close(fig)

@@ -33,6 +33,7 @@ __all__ = [
     "calibrate_cameras",
     "refine_calibration",
     "rms_per_camera",
+    "rms_per_view",
 ]
 
 _Z = cv2.CALIB_ZERO_TANGENT_DIST
@@ -214,6 +215,26 @@ def calibrate_cameras(
                        np.arange(C, dtype=np.int64), mode, distortion, fix_aspect_ratio)
 
 
+def rms_per_view(calibration: Calibration, image_points, object_points) -> list[np.ndarray]:
+    """RMS reprojection error of every view of every camera.
+
+    Parameters
+    ----------
+    calibration : Calibration
+    image_points : sequence (C) of sequence (V_c) of ndarray, shape (N, 2)
+    object_points : ndarray, shape (N, 3)
+
+    Returns
+    -------
+    list (C) of ndarray, shape (V_c,)
+        ``sqrt(mean over the view's corners of |uv_detected - uv_projected|^2)``, px.
+    """
+    obj, views, _ = _check(image_points, np.zeros((len(image_points), 2)), object_points)
+    return [np.array([float(np.sqrt(np.mean(np.sum((calibration.project(c, v, obj) - uv) ** 2,
+                                                    axis=1))))
+                      for v, uv in enumerate(cam)]) for c, cam in enumerate(views)]
+
+
 def rms_per_camera(calibration: Calibration, image_points, object_points) -> np.ndarray:
     """True RMS reprojection error per camera over all its views.
 
@@ -226,15 +247,11 @@ def rms_per_camera(calibration: Calibration, image_points, object_points) -> np.
     Returns
     -------
     ndarray, shape (C,)
-        ``sqrt(mean over corners of |uv_detected - uv_projected|^2)``, px.
+        ``sqrt(mean over corners of |uv_detected - uv_projected|^2)``, px (every view
+        has the same number of corners, so this is the RMS of the per-view values).
     """
-    obj, views, _ = _check(image_points, np.zeros((len(image_points), 2)), object_points)
-    out = []
-    for c, cam in enumerate(views):
-        sq = [np.sum((calibration.project(c, v, obj) - uv) ** 2, axis=1)
-              for v, uv in enumerate(cam)]
-        out.append(float(np.sqrt(np.mean(np.concatenate(sq)))))
-    return np.array(out)
+    return np.array([float(np.sqrt(np.mean(r ** 2)))
+                     for r in rms_per_view(calibration, image_points, object_points)])
 
 
 def _layout(cal: Calibration):

@@ -265,7 +265,7 @@ FRAMES = FormatSpec(
 
 CALIBRATION = FormatSpec(
     name="calibration",
-    version="1.0.0",
+    version="1.1.0",
     doc="Calibrated cameras of one rig session: intrinsics, distortion and world -> camera "
         "extrinsics (world = the board at the reference pose, mm).",
     datasets=(
@@ -294,12 +294,31 @@ CALIBRATION = FormatSpec(
            "detected reference-view corners, in board order"),
         _d("corners/reprojected", ("camera", "board_corner", "uv"), "px", "float64",
            "board corners reprojected with the calibrated camera"),
+        _d("detector", ("camera",), "1", "str",
+           "corner detector that found the reference-view board (1.1)", required=False),
+        _d("marker/centroid_uv", ("camera", "uv"), "px", "float64",
+           "centroid of the orientation mark found in the reference view (NaN: none) (1.1)",
+           required=False),
+        _d("marker/corner_uv", ("camera", "uv"), "px", "float64",
+           "outer board corner the mark was assigned to (NaN: none) (1.1)", required=False),
+        _d("views/camera", ("view",), "1", "int32",
+           "camera index of every board view used (1.1)", required=False),
+        _d("views/label", ("view",), "1", "str", "file (or video#frame) of every view (1.1)",
+           required=False),
+        _d("views/detector", ("view",), "1", "str",
+           "corner detector that succeeded on every view (1.1)", required=False),
+        _d("views/rms_px", ("view",), "px", "float64",
+           "RMS reprojection error of every view (1.1)", required=False),
     ),
     attrs={
-        "board": "JSON board description (type, inner corners, square size, marker)",
+        "board": "JSON board description (type, inner corners, square size, the first "
+                 "square's colour the rig was solved with, marker)",
         "intrinsics_mode": "shared or per-camera",
         "distortion_model": "name of the distortion model",
         "refined": "whether the joint least-squares refinement ran",
+        "first_square_source": "inferred (from the marked or overridden views) or given (1.1)",
+        "plausibility": "JSON list of the rig problems accepted explicitly; [] when "
+                        "plausible (1.1)",
     },
 )
 
