@@ -8,8 +8,11 @@
 trials: config/trials.tsv
 
 # Rig-session sheet (tab-separated): one row per calibration session, named by the
-# trials' `session` column. Only sessions that some trial uses are calibrated.
+# trials' `session` column. Only sessions that some trial uses are calibrated, and those
+# listed in calibrate_sessions (to check a rig before recording with it): here the three
+# real photographs of the paper's rig (resources/real_calibration).
 sessions: config/sessions.tsv
+calibrate_sessions: [paper_rig_real]
 
 # Primitive filters applied before clustering (paper supplement S1.2).
 filter:
@@ -84,7 +87,8 @@ ingest:
 calibration:
   inner_corners: [7, 5]    # 8 x 6 squares
   square_mm: 7.74375       # metric scale straight from the square size (no fudge factor)
-  first_square: black      # colour of the square at the board's (-x, -y) corner
+  first_square: auto       # colour of the square at the marked (-x, -y) corner: auto (read
+                           # from the marked views) | black | white
   board_type: chessboard   # chessboard | charuco (cv2.aruco; then set aruco_* below)
   aruco_dictionary: DICT_4X4_50
   aruco_marker_mm: null    # ChArUco marker side (mm)
@@ -94,6 +98,11 @@ calibration:
   intrinsics: auto         # auto: shared when every camera sees one pose, else per-camera
   distortion: plain5       # k1 k2 p1 p2 k3 (OpenCV's default model)
   refine: false            # joint least-squares refinement of all cameras
+  accept_implausible: false  # keep a rig that fails the plausibility checks (two cameras
+                           # in one place, a camera on the wrong side of the board, a view
+                           # far off the shared model) instead of stopping; per session:
+                           # the session sheet's accept_implausible column
+  min_camera_separation_mm: 5.0  # closest two camera centres may be (mm)
 
 # Vessel masks (paper: "Video segmentation and background suppression"; docs/segmentation.md).
 segmentation:

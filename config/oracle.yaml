@@ -69,7 +69,8 @@ ingest:
 calibration:
   inner_corners: [7, 5]    # 8 x 6 squares
   square_mm: 7.74375       # metric scale straight from the square size (no fudge factor)
-  first_square: black      # colour of the square at the board's (-x, -y) corner
+  first_square: auto       # colour of the square at the marked (-x, -y) corner: auto (read
+                           # from the marked views) | black | white
   board_type: chessboard   # chessboard | charuco (cv2.aruco; then set aruco_* below)
   aruco_dictionary: DICT_4X4_50
   aruco_marker_mm: null    # ChArUco marker side (mm)
@@ -79,6 +80,11 @@ calibration:
   intrinsics: auto         # auto: shared when every camera sees one pose, else per-camera
   distortion: plain5       # k1 k2 p1 p2 k3 (OpenCV's default model)
   refine: false            # joint least-squares refinement of all cameras
+  accept_implausible: false  # keep a rig that fails the plausibility checks (two cameras
+                           # in one place, a camera on the wrong side of the board, a view
+                           # far off the shared model) instead of stopping; per session:
+                           # the session sheet's accept_implausible column
+  min_camera_separation_mm: 5.0  # closest two camera centres may be (mm)
 
 # Vessel masks (paper: "Video segmentation and background suppression"; docs/segmentation.md).
 segmentation:

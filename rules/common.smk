@@ -145,6 +145,8 @@ VALIDATED = TRIALS[
 
 # Rig sessions the front trials use (only these are calibrated).
 FRONT_SESSIONS = sorted({sheet_value(TRIALS, t, "session") for t in FRONT.index})
+# ... and the sessions the config asks for explicitly.
+CALIBRATED_SESSIONS = sorted(set(FRONT_SESSIONS) | set(config.get("calibrate_sessions", [])))
 
 
 def check_sessions():
@@ -153,6 +155,11 @@ def check_sessions():
         raise WorkflowError(
             f"{config['trials']}: trials name session(s) {unknown} that are not in "
             f"{config['sessions']}"
+        )
+    listed = sorted(set(config.get("calibrate_sessions", [])) - set(SESSIONS.index))
+    if listed:
+        raise WorkflowError(
+            f"config calibrate_sessions: session(s) {listed} are not in {config['sessions']}"
         )
 
 
@@ -384,7 +391,7 @@ ALL_OUTPUTS = [
         trial=ANALYSED.index,
         kind=["displacement", "stress"],
     ),
-    *expand("results/sessions/{session}/calibration.h5", session=FRONT_SESSIONS),
+    *expand("results/sessions/{session}/calibration.h5", session=CALIBRATED_SESSIONS),
     *expand("results/trials/{trial}/views.h5", trial=FRONT.index),
     *expand(
         "results/trials/{trial}/reconstruction/preview.png", trial=RECONSTRUCTED.index
@@ -438,13 +445,17 @@ def parse_order_overrides(text, session):
 
 def calibration_options(wildcards):
     session = wildcards.session
-    return dict(
+    options = dict(
         config["calibration"],
         marker=sheet_value(SESSIONS, session, "marker"),
         order_overrides=parse_order_overrides(
             sheet_value(SESSIONS, session, "order_overrides"), session
         ),
     )
+    accept = sheet_value(SESSIONS, session, "accept_implausible")
+    if accept is not None:
+        options["accept_implausible"] = accept == "yes"
+    return options
 
 
 def trial_calibration(wildcards):

@@ -9,6 +9,11 @@ properties:
   sessions:
     type: string
     description: path of the tab-separated rig-session sheet
+  calibrate_sessions:
+    type: array
+    items: {type: string}
+    default: []
+    description: sessions of the sheet calibrated even when no trial names them
   ingest:
     type: object
     additionalProperties: false
@@ -37,7 +42,7 @@ properties:
         minItems: 2
         maxItems: 2
       square_mm: {type: number, exclusiveMinimum: 0}
-      first_square: {enum: [black, white]}
+      first_square: {enum: [auto, black, white]}
       board_type: {enum: [chessboard, charuco]}
       aruco_dictionary: {type: string}
       aruco_marker_mm: {type: [number, "null"], exclusiveMinimum: 0}
@@ -47,9 +52,11 @@ properties:
       intrinsics: {enum: [auto, shared, per-camera]}
       distortion: {enum: [none, radial1, radial2, plain5, rational8]}
       refine: {type: boolean}
+      accept_implausible: {type: boolean}
+      min_camera_separation_mm: {type: number, minimum: 0}
     required: [inner_corners, square_mm, first_square, board_type, aruco_dictionary,
                aruco_marker_mm, marker_corner, fix_aspect_ratio, video_stride, intrinsics,
-               distortion, refine]
+               distortion, refine, accept_implausible, min_camera_separation_mm]
   segmentation:
     type: object
     additionalProperties: false

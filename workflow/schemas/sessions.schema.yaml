@@ -17,4 +17,9 @@ properties:
   order_overrides:
     type: string
     description: explicit corner orders, e.g. "cam3=rot180 cam8=flip_lr"
+  accept_implausible:
+    enum: ["yes", "no"]
+    description: >-
+      "yes" keeps this session's rig even when it fails the plausibility checks
+      (config calibration.accept_implausible does it for every session); empty = the config
 required: [session, calibration]
