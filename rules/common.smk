@@ -422,6 +422,10 @@ def ingest_options(wildcards):
         fps = optional_number(TRIALS.loc[trial, "fps"]) or 20.0
         start = config["synthetic"]["lead_in_frames"] / fps
     options.update(start_s=float(start or 0.0), end_s=optional_number(end))
+    fps = sheet_value(TRIALS, trial, "fps")
+    if TRIALS.loc[trial, "source_format"] == "recording" and fps is not None:
+        # The sheet's rate: what image folders need, and it overrides a video header.
+        options["fps"] = float(fps)
     return options
 
 

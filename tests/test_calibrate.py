@@ -533,3 +533,109 @@ def test_charuco_board_is_unambiguous_from_both_sides():
     err = np.linalg.norm(res.calibration.centers() - rig.centers(), axis=1)
     # Measured at 680 px: 0.05-0.15 mm, RMS 0.08-0.12 px.
     assert err.max() < 0.5, err
+
+
+# ------------------------------------------------------------------ detectors
+
+
+def test_every_detector_that_finds_the_board_gives_accurate_corners(paper_full):
+    # The rescaled detectors map corners back to full resolution before refining: a
+    # mapping error of half a pixel would show here.
+    from vessel4d.calibrate.detect import (_SUBPIX_CRITERIA, DETECTORS, _detectors,
+                                           checker_consistent)
+
+    rig, views, _ = paper_full
+    corners = render.board_inner_corners()
+    found = set()
+    for c in (1, 7):  # one camera above, one below the board
+        gray = cv2.cvtColor(views[rig.names[c]][0], cv2.COLOR_RGB2GRAY)
+        uv = cameras.project(rig, c, corners)[0]
+        for name, find in _detectors():
+            ok, pts = find(gray, (7, 5))
+            if not ok:
+                continue
+            found.add(name)
+            grid = pts.reshape(5, 7, 2).astype(np.float64)
+            raw = min(np.abs(apply_order(grid, o).reshape(-1, 2) - uv).max() for o in ORDERS)
+            assert raw < 4.0, (name, raw)  # a quarter-size detection is ~1 px there
+            refined = cv2.cornerSubPix(gray, grid.reshape(-1, 1, 2).astype(np.float32),
+                                       (15, 15), (-1, -1), _SUBPIX_CRITERIA).reshape(5, 7, 2)
+            err = np.abs(apply_order(refined, true_order(refined, uv)).reshape(-1, 2) - uv)
+            assert err.max() < 0.3, (name, err.max())
+            assert checker_consistent(gray, grid)
+    assert {"sb", "sb-half", "classic-half", "sb-quarter"} <= found, found
+    assert set(DETECTORS) >= found
+
+
+def test_a_grid_shifted_off_the_squares_fails_the_checker_test(paper_full):
+    from vessel4d.calibrate.detect import checker_consistent
+
+    rig, views, _ = paper_full
+    image = views[rig.names[4]][0]
+    gray = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
+    grid = detect_corners(image).grid
+    assert checker_consistent(gray, grid)
+    # Half a square along the rows: every "square" is half black, half white.
+    half = 0.5 * (grid[:, 1:2] - grid[:, 0:1])
+    assert not checker_consistent(gray, grid + half)
+    # Glare: a bright gradient that makes some black squares lighter than some white
+    # ones elsewhere does not fail it.
+    ramp = np.linspace(0, 160, gray.shape[1])[None, :]
+    lit = np.clip(gray.astype(float) * 0.35 + ramp, 0, 255).astype(np.uint8)
+    assert checker_consistent(lit, grid)
+
+
+# ------------------------------------------------------------------ plausibility
+
+
+def _symmetric_rig():
+    """Three cameras, cam1 and cam2 opposite each other (rot180 about the normal)."""
+    centres = np.array([[120.0, 60.0, 200.0], [-120.0, -60.0, 200.0], [0.0, 150.0, 190.0]])
+    K = np.array([[1600.0, 0, 339.5], [0, 1600.0, 339.5], [0, 0, 1]])
+    poses = [cameras.look_at(c) for c in centres]
+    return cameras.Rig(("cam1", "cam2", "cam3"), np.broadcast_to(K, (3, 3, 3)),
+                       np.stack([R for R, _ in poses]), np.stack([t for _, t in poses]),
+                       np.full((3, 2), 680))
+
+
+def test_the_twin_onto_another_camera_is_an_error_with_the_fix():
+    from vessel4d.calibrate import ImplausibleRigError
+
+    rig = _symmetric_rig()
+    views = {n: [render.render_chessboard(rig, c, marker=MARKER, supersample=2)]
+             for c, n in enumerate(rig.names)}
+    truth = true_orders(rig, views)
+    twin = {"identity": "rot180", "rot180": "identity", "flip_lr": "flip_ud",
+            "flip_ud": "flip_lr"}
+    wrong = dict(truth, cam2=twin[truth["cam2"]])
+    with pytest.raises(ImplausibleRigError) as info:
+        calibrate_views(views, order_overrides=wrong, progress=False)
+    (problem,) = info.value.problems
+    assert problem.check == "coincident" and problem.cameras == ("cam1", "cam2")
+    # Re-posing each of the two with its other orders: the true one fixes the rig.
+    assert f"cam2={truth['cam2']}" in problem.suggestion
+    assert "cam1 at (" in str(info.value) and "cam2 at (" in str(info.value)
+    # With the mark the rig is right and plausible.
+    ok = calibrate_views(views, board=Board(marker="blue"), progress=False)
+    assert [o.order for o in ok.orders] == [truth[n] for n in rig.names]
+    assert ok.problems == ()
+
+
+def test_a_view_off_the_shared_model_is_an_rms_problem():
+    from vessel4d.calibrate import ImplausibleRigError
+
+    rig = cameras.paper_rig(scale=0.5)
+    views = {n: [render.render_chessboard(rig, c, marker=MARKER, supersample=2)]
+             for c, n in enumerate(rig.names)}
+    # cam3 sees a board stretched by 25 % along x (another board, or a tile rescaled in
+    # one direction): no camera model shared with the others fits it.
+    views["cam3"] = [render.render_chessboard(rig, 2, board_R=np.diag([1.25, 1.0, 1.0]),
+                                              marker=MARKER, supersample=2)]
+    with pytest.raises(ImplausibleRigError) as info:
+        calibrate_views(views, board=Board(marker="blue"), progress=False)
+    checks = {(p.check, p.cameras) for p in info.value.problems}
+    assert checks == {("rms", ("cam3",))}, checks
+    kept = calibrate_views(views, board=Board(marker="blue"), accept_implausible=True,
+                           progress=False)
+    assert kept.rms_px[2] > 3 * np.median(kept.rms_px)
+    assert [p.check for p in kept.problems] == ["rms"]

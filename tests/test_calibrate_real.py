@@ -208,3 +208,62 @@ def test_the_session_folder_calibrates_with_defaults_and_reports(tmp_path):
     assert all(float(r["rms_px"]) < 1.1 for r in rows)
     for png in ("corners.png", "rig.png"):
         assert (tmp_path / png).stat().st_size > 50_000
+
+
+# ----------------------------------------------------------- the documented numbers
+
+DOC = Path(__file__).resolve().parents[1] / "docs" / "calibration.md"
+BEGIN = "<!-- BEGIN GENERATED: real rig (tests/test_calibrate_real.py) -->\n"
+END = "<!-- END GENERATED -->"
+
+
+def _pair_ratios(centres: np.ndarray) -> np.ndarray:
+    measured = np.array([PAPER_CAMERA_CENTERS_MM[k] for k in (1, 2, 8)])
+    return np.array([np.linalg.norm(centres[a] - centres[b])
+                     / np.linalg.norm(measured[a] - measured[b])
+                     for a, b in ((0, 1), (0, 2), (1, 2))])
+
+
+def _documented_block(result, views) -> str:
+    from vessel4d.calibrate import camera_rows
+    from vessel4d.calibrate.report import cameras_markdown
+
+    K = result.calibration.K[0]
+    ratios = _pair_ratios(result.calibration.centers())
+    twins = []
+    for name in CAMERAS:
+        orders = {n: o.order for n, o in zip(result.names, result.orders)}
+        orders[name] = {"identity": "rot180", "rot180": "identity", "flip_lr": "flip_ud",
+                        "flip_ud": "flip_lr"}[orders[name]]
+        twin = calibrate_views({n: [v] for n, v in views.items()}, board=Board(marker="blue"),
+                               order_overrides=orders, accept_implausible=True, progress=False)
+        twins.append(_pair_ratios(twin.calibration.centers()))
+    twins = np.concatenate(twins)
+    return (cameras_markdown(camera_rows(result)) + "\n"
+            f"Shared model ({result.calibration.distortion}): f = {K[0, 0]:.1f} px, principal "
+            f"point ({K[0, 2]:.1f}, {K[1, 2]:.1f}) px; the first square is "
+            f"{result.board.first_square} ({result.first_square_source}). Pairwise camera "
+            f"distances over those of the authors' measured centres (cam1-cam2, cam1-cam8, "
+            f"cam2-cam8): {', '.join(f'{r:.3f}' for r in ratios)}; with the 180-degree twin "
+            f"of any one camera instead: {twins.min():.2f} to {twins.max():.2f}.\n")
+
+
+def test_the_documented_real_rig_is_what_the_calibration_gives(result, views, tmp_path):
+    import os
+    import shutil
+
+    from vessel4d.calibrate import write_report
+
+    block = _documented_block(result, views)
+    text = DOC.read_text(encoding="utf-8")
+    start, stop = text.index(BEGIN) + len(BEGIN), text.index(END)
+    figure = tmp_path / "corners.png"
+    write_report(result, [views[n] for n in result.names], corners_figure=figure)
+    if os.environ.get("VESSEL4D_UPDATE_DOCS"):
+        DOC.write_text(text[:start] + block + text[stop:], encoding="utf-8")
+        shutil.copy(figure, DOC.parent / "images" / "real_calibration_corners.png")
+        return
+    assert text[start:stop] == block, (
+        "docs/calibration.md is stale: VESSEL4D_UPDATE_DOCS=1 python -m pytest "
+        "tests/test_calibrate_real.py regenerates it")
+    assert (DOC.parent / "images" / "real_calibration_corners.png").is_file()

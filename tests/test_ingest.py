@@ -248,3 +248,106 @@ def test_sync_survives_a_lossy_composite_and_a_search_window(tmp_path):
     stored, sent = got["images"][:, 0].astype(float), frames[10 + lags, np.arange(9)]
     assert not np.array_equal(stored, sent)
     np.testing.assert_allclose(stored.mean(axis=(1, 2, 3)), sent.mean(axis=(1, 2, 3)), atol=2.0)
+
+
+# ------------------------------------------------- recordings laid out by a lab
+
+
+def _distinct_views(n_frames, h, w, seed=0):
+    """Nine views that differ in colour and texture, so a wrong tile cannot pass."""
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[0:h, 0:w] / max(h, w)
+    frames = np.empty((n_frames, 9, h, w, 3), np.uint8)
+    for c in range(9):
+        # Smooth patterns (what a lossy codec keeps), each view with its own phases.
+        base = np.stack([np.sin(2 * np.pi * xx + c), np.cos(2 * np.pi * yy + 0.7 * c),
+                         np.sin(np.pi * (xx + yy) + 1.3 * c)], axis=-1)
+        for t in range(n_frames):
+            frames[t, c] = np.clip(128 + 90 * base + rng.normal(0, 2, base.shape), 0, 255)
+    return frames
+
+
+def test_lossy_obs_composite_ingests_with_the_right_tiles(tmp_path):
+    # As OBS records it: one lossy yuv420p H.264 video of the 3 x 3 tiled views.
+    frames = _distinct_views(5, 96, 96, seed=1)
+    rec = tmp_path / "obs"
+    with RecordingWriter(rec, NAMES, fps=20, layout="composite", lossless=False) as writer:
+        for views in frames:
+            writer.add_frame(views)
+    video = rec / "composite.mkv"
+    import subprocess
+    probe = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-i", str(video)],
+                           capture_output=True, text=True).stderr
+    assert "yuv420p" in probe and "h264" in probe
+    got = read_artifact(ingest_recording(video, tmp_path / "f.h5", sync=False, progress=False),
+                        "frames")
+    assert list(got["view_names"]) == NAMES and got["images"].shape == (9, 5, 96, 96, 3)
+    stored = got["images"].astype(float)
+    sent = frames.transpose(1, 0, 2, 3, 4).astype(float)
+    err = np.abs(stored[:, None] - sent[None, :]).mean(axis=(2, 3, 4, 5))  # (9, 9)
+    # Each stored view is its own tile (lossy: a few grey levels off) and far from the
+    # others.
+    assert np.all(np.diag(err) < 4.0), np.diag(err)  # measured 2.7-2.8
+    off = err + np.diag(np.full(9, np.inf))
+    assert np.all(off.min(axis=1) > 10 * np.diag(err)), err
+
+
+def test_plain_folder_of_camera_image_folders_needs_no_recording_yaml(tmp_path):
+    frames = _random_frames(n_frames=12, n_cams=3, seed=5)
+    names = ["cam1", "cam2", "cam10"]  # natural order, not cam1, cam10, cam2
+    plain = tmp_path / "plain"
+    for c, name in enumerate(names):
+        (plain / name).mkdir(parents=True)
+        for t in range(12):  # unpadded frame numbers: 9.png before 10.png
+            iio.imwrite(plain / name / f"frame{t}.png", frames[t, c])
+    (plain / "notes.txt").write_text("rig log\n")  # other files are ignored
+    out = tmp_path / "f.h5"
+    with pytest.raises(InputError, match="trial sheet column 'fps'"):
+        ingest_recording(plain, out, sync=False, progress=False)
+    assert not out.exists()
+    got = read_artifact(ingest_recording(plain, out, fps=10.0, sync=False, progress=False),
+                        "frames")
+    assert list(got["view_names"]) == names and got.attrs["source_layout"] == "images"
+    np.testing.assert_array_equal(got["images"], frames.transpose(1, 0, 2, 3, 4))
+    # The same frames with our recording.yaml layout give the same artifact content.
+    ours = read_artifact(ingest_recording(_write_recording(tmp_path / "ours", frames, "cameras",
+                                                           names=names),
+                                          tmp_path / "g.h5", sync=False, progress=False),
+                         "frames")
+    np.testing.assert_array_equal(ours["images"], got["images"])
+    np.testing.assert_allclose(ours["time_s"], got["time_s"])
+
+
+def test_plain_folder_of_camera_videos_and_of_one_composite(tmp_path):
+    frames = _random_frames(n_frames=8, n_cams=2, seed=6)
+    plain = tmp_path / "videos"
+    plain.mkdir()
+    for c, name in enumerate(["right", "left"]):
+        one = _write_recording(tmp_path / f"v{c}", frames[:, c:c + 1], "composite", fps=25.0)
+        (one / "composite.mkv").rename(plain / f"{name}.mkv")
+    got = read_artifact(ingest_recording(plain, tmp_path / "a.h5", sync=False, progress=False),
+                        "frames")
+    assert list(got["view_names"]) == ["left", "right"] and got.attrs["fps"] == 25.0
+    np.testing.assert_array_equal(got["images"], frames[:, ::-1].transpose(1, 0, 2, 3, 4))
+    # A folder with one video is a composite (grid from the ingest options).
+    nine = _random_frames(n_frames=3, seed=7)
+    comp = tmp_path / "comp"
+    comp.mkdir()
+    (_write_recording(tmp_path / "c", nine, "composite") / "composite.mkv").rename(
+        comp / "2026-12-01 10-00-00.mkv")
+    got = read_artifact(ingest_recording(comp, tmp_path / "b.h5", sync=False, progress=False),
+                        "frames")
+    assert got.attrs["source_layout"] == "composite" and list(got["view_names"]) == NAMES
+    np.testing.assert_array_equal(got["images"], nine.transpose(1, 0, 2, 3, 4))
+    # Image folders and videos together are not one recording.
+    (plain / "cam3").mkdir()
+    iio.imwrite(plain / "cam3" / "0.png", frames[0, 0])
+    with pytest.raises(InputError, match="both image folders"):
+        ingest_recording(plain, tmp_path / "c.h5", sync=False, progress=False)
+
+
+def test_no_light_event_names_the_option_that_skips_sync(tmp_path):
+    rec = _write_recording(tmp_path / "rec", _random_frames(n_frames=12), "cameras")
+    with pytest.raises(InputError) as info:
+        ingest_recording(rec, tmp_path / "f.h5", progress=False)
+    assert "ingest: sync: false" in str(info.value) and "--no-sync" in str(info.value)

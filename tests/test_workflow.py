@@ -198,11 +198,23 @@ def _check_front(wd):
     header = sheet.splitlines()[0] + "\tstart_s\n"
     row = ["rec", "pull", "results/synthetic/synth_pull_3mm/recording", "recording", "", "",
            "", "", "", "synth_rig", "0.3"]
+    # The same frames laid out as a lab's capture leaves them: one image folder per
+    # camera and nothing else (no recording.yaml), the frame rate in the sheet.
+    import shutil
+
+    plain = wd / "recordings" / "plain"
+    for cam in sorted((wd / "results" / "synthetic" / "synth_pull_3mm" / "recording").iterdir()):
+        if cam.is_dir():
+            shutil.copytree(cam, plain / cam.name)
+    assert not (plain / "recording.yaml").exists()
+    plain_row = ["rec_plain", "pull", "recordings/plain", "recording", "", "20",
+                 "results/synthetic/synth_pull_3mm/rois.yaml", "", "", "synth_rig", "0.3"]
     synthetic = next(line for line in sheet.splitlines() if line.startswith("synth_pull_3mm\t"))
     # The session's stills come from the synthetic trial, so it stays in the sheet.
     (wd / "config" / "rec_trials.tsv").write_text(
-        header + synthetic + "\t\n" + "\t".join(row) + "\n")
-    result = run_snakemake(wd, "results/trials/rec/views.h5", *QUICK, "--config",
+        header + synthetic + "\t\n" + "\t".join(row) + "\n" + "\t".join(plain_row) + "\n")
+    result = run_snakemake(wd, "results/trials/rec/views.h5",
+                           "results/trials/rec_plain/summary.csv", *QUICK_FAST, "--config",
                            "trials=config/rec_trials.tsv")
     assert result.returncode == 0, result.stderr[-3000:]
     rec = read_artifact(wd / "results" / "trials" / "rec" / "frames.h5", "frames")
@@ -211,6 +223,13 @@ def _check_front(wd):
     ours = read_artifact(wd / "results" / "trials" / "synth_pull_3mm" / "views.h5", "views")
     np.testing.assert_array_equal(views["images"], ours["images"])
     np.testing.assert_allclose(views["K"], ours["K"])
+    # The plain folder: the same frames, and the trial runs through to its metrics.
+    flat = read_artifact(wd / "results" / "trials" / "rec_plain" / "frames.h5", "frames")
+    assert flat.attrs["source_layout"] == "images" and flat.attrs["fps"] == 20.0
+    np.testing.assert_array_equal(flat["images"], frames["images"])
+    summary = pd.read_csv(wd / "results" / "trials" / "rec_plain" / "summary.csv")
+    assert "whole_vessel" in set(summary["roi"]) and len(summary) >= 2
+    assert np.isfinite(summary["max_median_displacement_mm"]).all()
 
 
 def _sheet(wd, rows, header=HEADER):

@@ -311,7 +311,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_calibrate)
 
     p = sub.add_parser("ingest", help="decode, sync, trim and downsample a recording")
-    p.add_argument("source", nargs="?", help="recording folder (recording.yaml) or composite video")
+    p.add_argument("source", nargs="?", help="recording folder (with recording.yaml, or one image "
+                   "folder or video per camera) or composite video")
     p.add_argument("--camera", nargs="+", metavar="CAM=PATH",
                    help="instead of SOURCE: one video or image folder per camera")
     p.add_argument("--grid", type=int, nargs=2, default=(3, 3), metavar=("ROWS", "COLS"))

@@ -43,6 +43,7 @@ from vessel4d.calibrate.stage import (
     calibrate_folder,
     calibrate_session,
     calibrate_views,
+    camera_rows,
     write_report,
 )
 
@@ -66,6 +67,7 @@ __all__ = [
     "calibrate_folder",
     "calibrate_session",
     "calibrate_views",
+    "camera_rows",
     "check_rig",
     "colour_candidates",
     "detect_charuco",

@@ -9,20 +9,30 @@ pattern orientations, ``(nx, ny)`` then ``(ny, nx)``):
    threshold). On the real photographs of the paper's rig (1360 px tiles, squares of
    ~100 px, paper texture and glare) it is the detector that finds all three boards,
    in 0.1 s each, where the SB search finds none of them;
-3. ``classic-adaptive``: the classic detector with ``CALIB_CB_ADAPTIVE_THRESH |
-   CALIB_CB_NORMALIZE_IMAGE`` (OpenCV's default flags: locally uneven lighting);
-4. ``sb-downscaled``, ``classic-downscaled``: the same on the image downscaled by 2,
-   then 4 (``cv2.INTER_AREA``), the corners mapped back to full resolution
-   (``u = (u_s + 0.5) / s - 0.5``) and refined there. Both detectors are tuned for
-   squares of tens of pixels; large, softly focused squares of a high-resolution
-   camera are found after downscaling;
-5. ``sb-exhaustive``: SB with ``CALIB_CB_EXHAUSTIVE`` (slower, finds boards near the
+3. ``classic-adaptive``: the classic detector with ``CALIB_CB_ADAPTIVE_THRESH``
+   (locally uneven light, glare on part of the board);
+4. ``classic-default``: with ``CALIB_CB_ADAPTIVE_THRESH | CALIB_CB_NORMALIZE_IMAGE``,
+   OpenCV's default flags;
+5. ``sb-half``, ``classic-half``, ``sb-quarter``, ``classic-quarter``: SB and classic
+   on the image downscaled by 2, then 4 (``cv2.INTER_AREA``), the corners mapped back
+   to full resolution (``u = (u_s + 0.5) / s - 0.5``) and refined there. Both detectors
+   are tuned for squares of tens of pixels; large, softly focused squares of a
+   high-resolution camera are found after downscaling;
+6. ``classic-double``: the classic detector on the image upscaled by 2 (cubic), for
+   small boards (squares of 10-20 px);
+7. ``sb-exhaustive``: SB with ``CALIB_CB_EXHAUSTIVE`` (slower, finds boards near the
    image edge and strongly foreshortened ones);
-6. ``sb-accurate``: the same with ``CALIB_CB_ACCURACY`` added (slower still; its
+8. ``sb-accurate``: the same with ``CALIB_CB_ACCURACY`` added (slower still; its
    corners survive very oblique views where the plain exhaustive search returns
    corners pixels off);
-7. ``sb-clahe``: the exhaustive search on a CLAHE-equalised image (dim translucent
+9. ``sb-clahe``: the exhaustive search on a CLAHE-equalised image (dim translucent
    boards seen from below).
+
+A found grid must alternate dark and light: every square between its corners must
+differ from each neighbour by a quarter of the median contrast, in the direction of
+its colour (:func:`checker_consistent`; a grid found on the board's outer edges, which
+SB returned on small boards, spans squares of both colours and fails), else the next
+detector is tried.
 
 Every found grid is checked for planarity: a board is a plane, so its corners obey
 one homography (up to lens distortion). A grid whose largest residual from the
@@ -44,12 +54,15 @@ estimator.
 from __future__ import annotations
 
 import logging
+import warnings
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
-__all__ = ["DETECTORS", "Detection", "detect_charuco", "detect_corners", "planarity_residual", "subpixel_window"]
+__all__ = ["DETECTORS", "Detection", "checker_consistent", "detect_charuco", "detect_corners",
+           "grid_homography", "grid_to_image", "planarity_residual", "square_means",
+           "subpixel_window"]
 
 # cornerSubPix stops after this many iterations or when a corner moves < eps px.
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 100, 1e-4)
@@ -61,8 +74,10 @@ _WINDOW_MIN, _WINDOW_MAX = 2, 15
 _CHARUCO_WINDOW_FRACTION = 0.1
 # Largest homography residual accepted, as a fraction of the median corner spacing.
 _MAX_PLANAR_RESIDUAL = 0.1
-# A downscaled detection needs at least this many pixels along the image's short side.
-_MIN_DOWNSCALED_PX = 160
+# A rescaled detection needs at least this many pixels along the image's short side,
+# and upscaling stops at this many along the long side.
+_MIN_RESCALED_PX = 160
+_MAX_RESCALED_PX = 2000
 
 log = logging.getLogger("vessel4d")
 
@@ -108,21 +123,21 @@ def _gray(image: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(gray)
 
 
-def _downscaled(find, factor: int):
-    """``find`` on the image downscaled by ``factor``, corners mapped back to full size."""
+def _rescaled(find, scale: float):
+    """``find`` on the image resized by ``scale``, corners mapped back to full size."""
     def run(gray, pattern):
         h, w = gray.shape
-        if min(h, w) // factor < _MIN_DOWNSCALED_PX:
+        size = (int(round(w * scale)), int(round(h * scale)))
+        if min(size) < _MIN_RESCALED_PX or max(size) > _MAX_RESCALED_PX:
             return False, None
-        small = cv2.resize(gray, (w // factor, h // factor), interpolation=cv2.INTER_AREA)
-        found, corners = find(small, pattern)
+        interpolation = cv2.INTER_AREA if scale < 1 else cv2.INTER_CUBIC
+        found, corners = find(cv2.resize(gray, size, interpolation=interpolation), pattern)
         if not found or corners is None:
             return False, None
-        # Pixel centres at integers in both images: u + 0.5 = factor (u_s + 0.5).
-        sx, sy = w / (w // factor), h / (h // factor)
+        # Pixel centres at integers in both images: u + 0.5 = (u_s + 0.5) w / w_s.
         corners = corners.astype(np.float64)
-        corners[..., 0] = (corners[..., 0] + 0.5) * sx - 0.5
-        corners[..., 1] = (corners[..., 1] + 0.5) * sy - 0.5
+        corners[..., 0] = (corners[..., 0] + 0.5) * (w / size[0]) - 0.5
+        corners[..., 1] = (corners[..., 1] + 0.5) * (h / size[1]) - 0.5
         return True, corners
     return run
 
@@ -130,7 +145,7 @@ def _downscaled(find, factor: int):
 def _detectors():
     """(name, find(gray, pattern) -> (found, corners)) in the order they are tried."""
     sb = cv2.CALIB_CB_NORMALIZE_IMAGE
-    adaptive = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+    adaptive = cv2.CALIB_CB_ADAPTIVE_THRESH
     clahe = cv2.createCLAHE(clipLimit=3.0, tileGridSize=(8, 8))
 
     def find_sb(g, p):
@@ -143,10 +158,13 @@ def _detectors():
         ("sb", find_sb),
         ("classic", find_classic),
         ("classic-adaptive", lambda g, p: cv2.findChessboardCorners(g, p, flags=adaptive)),
-        ("sb-half", _downscaled(find_sb, 2)),
-        ("classic-half", _downscaled(find_classic, 2)),
-        ("sb-quarter", _downscaled(find_sb, 4)),
-        ("classic-quarter", _downscaled(find_classic, 4)),
+        ("classic-default", lambda g, p: cv2.findChessboardCorners(
+            g, p, flags=adaptive | cv2.CALIB_CB_NORMALIZE_IMAGE)),
+        ("sb-half", _rescaled(find_sb, 0.5)),
+        ("classic-half", _rescaled(find_classic, 0.5)),
+        ("sb-quarter", _rescaled(find_sb, 0.25)),
+        ("classic-quarter", _rescaled(find_classic, 0.25)),
+        ("classic-double", _rescaled(find_classic, 2.0)),
         ("sb-exhaustive",
          lambda g, p: cv2.findChessboardCornersSB(g, p, flags=sb | cv2.CALIB_CB_EXHAUSTIVE)),
         ("sb-accurate",
@@ -160,6 +178,116 @@ def _detectors():
 
 #: Detector names in the order :func:`detect_corners` tries them.
 DETECTORS = tuple(name for name, _ in _detectors())
+
+
+def grid_homography(grid: np.ndarray) -> np.ndarray:
+    """Homography from grid square units to px of a detection-order grid.
+
+    Parameters
+    ----------
+    grid : ndarray, shape (ny, nx, 2)
+        Corners, px; corner ``[j, i]`` is at grid units ``(i + 1, j + 1)``, so the
+        squared area spans ``[0, nx + 1] x [0, ny + 1]``.
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+    """
+    ny, nx = grid.shape[:2]
+    jj, ii = np.mgrid[0:ny, 0:nx]
+    src = np.column_stack([ii.ravel() + 1.0, jj.ravel() + 1.0])
+    H, _ = cv2.findHomography(src, np.asarray(grid, dtype=np.float64).reshape(-1, 2), 0)
+    return H
+
+
+def grid_to_image(H: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Apply homography ``H`` to points ``xy`` (M, 2); returns (M, 2)."""
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    h = np.column_stack([xy, np.ones(len(xy))]) @ H.T
+    return h[:, :2] / h[:, 2:3]
+
+
+def square_means(image: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """Mean value of every square around and between the detected corners.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W) or (H, W, C)
+        Any image (gray levels or colour channels).
+    grid : ndarray, shape (ny, nx, 2)
+        Corners in detection order, px.
+
+    Returns
+    -------
+    ndarray, shape (ny + 1, nx + 1) or (ny + 1, nx + 1, C)
+        Square ``[b, a]`` lies between grid rows ``b - 1, b`` and columns ``a - 1, a``
+        (the outer ring extrapolated with the grid homography); 5 x 5 samples over
+        its central half; NaN where fewer than 5 samples fall inside the image.
+    """
+    values = np.asarray(image, dtype=np.float64)
+    ny, nx = grid.shape[:2]
+    h, w = values.shape[:2]
+    H = grid_homography(grid)
+    offs = np.linspace(-0.25, 0.25, 5)
+    oa, ob = np.meshgrid(offs, offs)
+    bb, aa = np.mgrid[0:ny + 1, 0:nx + 1]
+    # Square (a, b) spans grid units [a, a + 1] x [b, b + 1]: centre at + 0.5.
+    centres = np.column_stack([aa.ravel() + 0.5, bb.ravel() + 0.5])
+    pts = (centres[:, None, :] + np.stack([oa.ravel(), ob.ravel()], axis=1)[None]).reshape(-1, 2)
+    uv = grid_to_image(H, pts)
+    iu, iv = np.rint(uv[:, 0]).astype(np.int64), np.rint(uv[:, 1]).astype(np.int64)
+    inside = (iu >= 0) & (iu < w) & (iv >= 0) & (iv < h) & np.isfinite(uv).all(axis=1)
+    samples = np.full((len(uv),) + values.shape[2:], np.nan)
+    samples[inside] = values[iv[inside], iu[inside]]
+    samples = samples.reshape((len(centres), 25) + values.shape[2:])
+    seen = inside.reshape(len(centres), 25).sum(axis=1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # squares wholly outside: NaN
+        means = np.nanmean(samples, axis=1)
+    means[seen < 5] = np.nan
+    return means.reshape((ny + 1, nx + 1) + values.shape[2:])
+
+
+def checker_consistent(gray: np.ndarray, grid: np.ndarray, *, min_contrast: float = 15.0,
+                       min_step: float = 0.25) -> bool:
+    """Whether the squares between the detected corners alternate dark and light.
+
+    A grid found on the board's outer edges, or shifted by a row, spans squares of
+    both colours between its corners: those squares are neither dark nor light. The
+    test is local, so that glare or a light gradient across the board (a black square
+    under glare brighter than a white one in the shade) does not fail it.
+
+    Parameters
+    ----------
+    gray : ndarray, shape (H, W), uint8
+    grid : ndarray, shape (ny, nx, 2)
+        Corners, px.
+    min_contrast : float
+        Least difference of the two colours' median levels (0..255).
+    min_step : float
+        Least step from every interior square to each neighbour, as a fraction of
+        that difference, in the direction of the square's colour.
+
+    Returns
+    -------
+    bool
+    """
+    levels = square_means(gray, grid)[1:-1, 1:-1]
+    if levels.size < 2 or not np.isfinite(levels).all():
+        return True  # too small to judge (or partly outside): planarity decides
+    bb, aa = np.mgrid[0:levels.shape[0], 0:levels.shape[1]]
+    even = (aa + bb) % 2 == 0
+    light = even if np.median(levels[even]) > np.median(levels[~even]) else ~even
+    contrast = float(np.median(levels[light]) - np.median(levels[~light]))
+    if contrast < min_contrast:
+        return False
+    # Light-minus-dark difference of every pair of edge-adjacent squares.
+    steps = np.concatenate([
+        np.where(light[:, :-1], levels[:, :-1] - levels[:, 1:],
+                 levels[:, 1:] - levels[:, :-1]).ravel(),
+        np.where(light[:-1, :], levels[:-1, :] - levels[1:, :],
+                 levels[1:, :] - levels[:-1, :]).ravel()])
+    return bool(np.all(steps >= min_step * contrast))
 
 
 def subpixel_window(grid: np.ndarray, *, fraction: float = _WINDOW_FRACTION) -> int:
@@ -260,6 +388,10 @@ def detect_corners(
             method = name + ("+transposed" if transposed else "")
             detection = Detection(grid=np.ascontiguousarray(grid), method=method,
                                   subpix_window=window)
+            if not checker_consistent(gray, grid):
+                log.debug("%s: corners found but the squares between them do not alternate "
+                          "dark and light; trying the next detector", method)
+                break
             residual = planarity_residual(grid)
             if residual <= _MAX_PLANAR_RESIDUAL:
                 return detection

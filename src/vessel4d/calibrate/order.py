@@ -35,7 +35,13 @@ import cv2
 import numpy as np
 
 from vessel4d.calibrate.board import Board
-from vessel4d.calibrate.marker import MarkerFinding, find_marker, square_means
+from vessel4d.calibrate.marker import (
+    ORDER_NAMES,
+    MarkerFinding,
+    find_marker,
+    settle_with_colours,
+    square_means,
+)
 from vessel4d.errors import InputError
 
 __all__ = [
@@ -52,7 +58,7 @@ __all__ = [
 log = logging.getLogger("vessel4d")
 
 #: The four grid orders, in the order used to break ties.
-ORDERS = ("identity", "rot180", "flip_lr", "flip_ud")
+ORDERS = ORDER_NAMES
 
 # |contrast| between predicted white and black squares below this (0..255 units)
 # leaves the colour test undecided.
@@ -285,6 +291,8 @@ def resolve_order(
     candidates, contrast = colour_candidates(image, grid, board)
     if marker is None and board.marker is not None and np.asarray(image).ndim == 3:
         marker = find_marker(image, grid, board)
+    if marker is not None and marker.status == "ambiguous":
+        marker = settle_with_colours(marker, grid, board, candidates)
 
     def result(order, source):
         return OrderResolution(order, source, candidates, contrast, marker)

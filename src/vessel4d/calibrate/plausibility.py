@@ -42,7 +42,7 @@ __all__ = ["MIN_SEPARATION_MM", "RMS_FLOOR_PX", "RMS_RATIO", "RigProblem", "chec
 #: Defaults of :func:`check_rig`.
 MIN_SEPARATION_MM = 5.0
 RMS_RATIO = 3.0
-RMS_FLOOR_PX = 1.5
+RMS_FLOOR_PX = 1.0
 
 
 @dataclass(frozen=True)

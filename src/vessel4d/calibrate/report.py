@@ -16,7 +16,7 @@ import numpy as np
 
 from vessel4d.figures import pyplot, save_png
 
-__all__ = ["CSV_COLUMNS", "plot_corners", "plot_rig", "write_report_csv"]
+__all__ = ["CSV_COLUMNS", "cameras_markdown", "plot_corners", "plot_rig", "write_report_csv"]
 
 CSV_COLUMNS = ("camera", "rms_px", "center_x_mm", "center_y_mm", "center_z_mm",
                "distance_to_board_origin_mm", "corner_order", "order_source", "n_views",
@@ -239,3 +239,30 @@ def write_report_csv(path: str | os.PathLike, rows: Sequence[Mapping[str, object
             for row in rows:
                 writer.writerow([f"{row[k]:.6f}" if isinstance(row[k], float) else row[k]
                                  for k in CSV_COLUMNS])
+
+
+def cameras_markdown(rows: Sequence[Mapping[str, object]]) -> str:
+    """The per-camera rows as a Markdown table (for the documentation).
+
+    Parameters
+    ----------
+    rows : sequence of mapping
+        As for :func:`write_report_csv`.
+
+    Returns
+    -------
+    str
+        Header, separator and one line per camera, newline-terminated.
+    """
+    header = ("| camera | detector | mark (squares from its corner) | order (source) | "
+              "first square seen | RMS (px) | centre x, y, z (mm) | distance (mm) |")
+    lines = [header, "|" + "---|" * 8]
+    for r in rows:
+        mark = r["marker"] if r["marker"] != "found" else \
+            f"found ({float(r['marker_distance_squares']):.2f})"
+        lines.append(
+            f"| {r['camera']} | {r['detector']} | {mark} | {r['corner_order']} "
+            f"({r['order_source']}) | {r['first_square_seen']} | {float(r['rms_px']):.3f} | "
+            f"{float(r['center_x_mm']):.1f}, {float(r['center_y_mm']):.1f}, "
+            f"{float(r['center_z_mm']):.1f} | {float(r['distance_to_board_origin_mm']):.1f} |")
+    return "\n".join(lines) + "\n"

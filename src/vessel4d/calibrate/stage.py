@@ -23,7 +23,7 @@ from tqdm import tqdm
 
 from vessel4d.calibrate.board import Board
 from vessel4d.calibrate.detect import Detection, detect_charuco, detect_corners
-from vessel4d.calibrate.marker import find_marker
+from vessel4d.calibrate.marker import agree_across_views, find_marker
 from vessel4d.calibrate.order import (
     ORDERS,
     OrderResolution,
@@ -42,7 +42,7 @@ from vessel4d.calibrate.solve import (
 from vessel4d.errors import InputError
 
 __all__ = ["ImplausibleRigError", "SessionCalibration", "calibrate_folder",
-           "calibrate_session", "calibrate_views", "write_report"]
+           "calibrate_session", "calibrate_views", "camera_rows", "write_report"]
 
 log = logging.getLogger("vessel4d")
 
@@ -268,7 +268,13 @@ def calibrate_views(
         marker = (find_marker(cam_views[0], detections[0][2].grid, board)
                   if chessboard and board.marker is not None else None)
         found[name] = [detections, marker, size]
-    # Pass 2: the first square's colour, from the views whose order is known.
+    # Pass 2: one mark for the whole rig, then the first square's colour from the views
+    # whose order is known.
+    if chessboard and board.marker is not None:
+        agreed = agree_across_views({n: found[n][1] for n in names},
+                                    {n: found[n][0][0][2].grid for n in names}, board)
+        for name in names:
+            found[name][1] = agreed[name]
     votes: dict[str, str | None] = {}
     if chessboard:
         for name in names:
@@ -539,7 +545,6 @@ def write_report(
 
     cal = result.calibration
     prefix = "SYNTHETIC: " if synthetic else ""
-    centres = cal.centers()
     flagged = sorted({n for p in result.problems for n in p.cameras})
     if corners_figure is not None:
         labels = [f"{r:.3f} px, {d[0]}\n{o.order} ({o.source})"
@@ -559,25 +564,39 @@ def write_report(
                         board_outline=outline, flagged=flagged,
                         title=prefix + "Calibrated rig (world = board at reference pose, mm)")
     if report_csv is not None:
-        rows = []
-        for c, n in enumerate(result.names):
-            mark = result.orders[c].marker
-            rows.append({
-                "camera": n, "rms_px": float(result.rms_px[c]),
-                "center_x_mm": float(centres[c, 0]), "center_y_mm": float(centres[c, 1]),
-                "center_z_mm": float(centres[c, 2]),
-                "distance_to_board_origin_mm": float(np.linalg.norm(centres[c])),
-                "corner_order": result.orders[c].order,
-                "order_source": result.orders[c].source,
-                "n_views": len(result.image_points[c]),
-                "detector": result.view_detectors[c][0],
-                "marker": "-" if mark is None else mark.status,
-                "marker_distance_squares": (float("nan") if mark is None
-                                            else mark.distance_squares),
-                "first_square_seen": result.first_square_votes.get(n) or "-",
-                "problems": ";".join(p.check for p in result.problems if n in p.cameras)
-                            or "-"})
-        report.write_report_csv(report_csv, rows)
+        report.write_report_csv(report_csv, camera_rows(result))
+
+
+def camera_rows(result: SessionCalibration) -> list[dict]:
+    """One row per camera (the columns of :data:`vessel4d.calibrate.report.CSV_COLUMNS`).
+
+    Parameters
+    ----------
+    result : SessionCalibration
+
+    Returns
+    -------
+    list of dict
+    """
+    centres = result.calibration.centers()
+    rows = []
+    for c, n in enumerate(result.names):
+        mark = result.orders[c].marker
+        rows.append({
+            "camera": n, "rms_px": float(result.rms_px[c]),
+            "center_x_mm": float(centres[c, 0]), "center_y_mm": float(centres[c, 1]),
+            "center_z_mm": float(centres[c, 2]),
+            "distance_to_board_origin_mm": float(np.linalg.norm(centres[c])),
+            "corner_order": result.orders[c].order,
+            "order_source": result.orders[c].source,
+            "n_views": len(result.image_points[c]),
+            "detector": result.view_detectors[c][0],
+            "marker": "-" if mark is None else mark.status,
+            "marker_distance_squares": (float("nan") if mark is None
+                                        else mark.distance_squares),
+            "first_square_seen": result.first_square_votes.get(n) or "-",
+            "problems": ";".join(p.check for p in result.problems if n in p.cameras) or "-"})
+    return rows
 
 
 def calibrate_folder(folder: str | os.PathLike, out: str | os.PathLike, **options) -> Path:

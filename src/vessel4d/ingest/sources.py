@@ -1,9 +1,13 @@
 """Resolve what the user points ingest at into streams and the camera views they hold.
 
-A *source* is a recording folder (``recording.yaml``), a composite video file, or a
-mapping camera -> video file / image folder. It resolves into :class:`Source`: the
-camera names in view order and the streams, each a file to decode once per pass
-together with the views it carries (a composite carries all of them as tiles).
+A *source* is a recording folder, a composite video file, or a mapping camera ->
+video file / image folder. A recording folder either has a ``recording.yaml`` (our
+layout, :mod:`vessel4d.io.recording`) or is laid out the way a lab's capture leaves
+it: one image folder or one video per camera (camera names from the folder or file
+names, in natural order: cam2 before cam10), or a single composite video. It resolves
+into :class:`Source`: the camera names in view order and the streams, each a file to
+decode once per pass together with the views it carries (a composite carries all of
+them as tiles).
 """
 
 from __future__ import annotations
@@ -16,8 +20,16 @@ from pathlib import Path
 import numpy as np
 
 from vessel4d.errors import InputError
-from vessel4d.io.recording import read_recording_metadata
-from vessel4d.io.video import ImageFolderStream, VideoStream, open_stream, split_tiles
+from vessel4d.io.recording import METADATA_FILE, read_recording_metadata
+from vessel4d.io.stills import VIDEO_SUFFIXES
+from vessel4d.io.video import (
+    IMAGE_SUFFIXES,
+    ImageFolderStream,
+    VideoStream,
+    natural_key,
+    open_stream,
+    split_tiles,
+)
 
 SOURCE_LAYOUTS = ("composite", "videos", "images")
 
@@ -119,23 +131,65 @@ def resolve_source(source, *, cameras=None, layout=None, grid=(3, 3), tile_px=No
         resolved = _from_mapping(source, cameras, fps)
     else:
         path = Path(source)
-        if path.is_dir():
+        if path.is_dir() and (path / METADATA_FILE).is_file():
             resolved = _from_recording(path, cameras, tile_px, fps)
+        elif path.is_dir():
+            resolved = _from_plain_folder(path, cameras, grid, tile_px, fps)
         elif path.is_file():
-            rows, cols = (int(g) for g in grid)
-            names = [str(c) for c in cameras] if cameras is not None else \
-                [f"cam{k + 1}" for k in range(rows * cols)]
-            if len(set(names)) != len(names):
-                raise InputError(f"cameras: names must be distinct, got {names}")
-            views = _composite(path, names, list(range(len(names))), grid, tile_px, fps)
-            resolved = Source("composite", names, [views], views.stream.fps, views.tile_size,
-                              {"composite": path})
+            resolved = _from_composite_file(path, cameras, grid, tile_px, fps)
         else:
             raise InputError(f"{path}: source not found (expected a recording folder with "
                              f"recording.yaml, a composite video, or a mapping camera -> path)")
     if layout is not None and layout != resolved.layout:
         raise InputError(f"layout: given {layout!r}, but the source is a {resolved.layout!r} "
                          f"recording")
+    return resolved
+
+
+def _from_composite_file(path: Path, cameras, grid, tile_px, fps) -> Source:
+    rows, cols = (int(g) for g in grid)
+    names = [str(c) for c in cameras] if cameras is not None else \
+        [f"cam{k + 1}" for k in range(rows * cols)]
+    if len(set(names)) != len(names):
+        raise InputError(f"cameras: names must be distinct, got {names}")
+    views = _composite(path, names, list(range(len(names))), grid, tile_px, fps)
+    return Source("composite", names, [views], views.stream.fps, views.tile_size,
+                  {"composite": path})
+
+
+def _from_plain_folder(root: Path, cameras, grid, tile_px, fps) -> Source:
+    """A folder without recording.yaml: per-camera image folders or videos, or one
+    composite video."""
+    folders, videos = [], []
+    for p in root.iterdir():
+        if p.name.startswith("."):
+            continue
+        if p.is_dir() and any(q.suffix.lower() in IMAGE_SUFFIXES for q in p.iterdir()):
+            folders.append(p)
+        elif p.is_file() and p.suffix.lower() in VIDEO_SUFFIXES:
+            videos.append(p)
+    if folders and videos:
+        raise InputError(f"{root}: holds both image folders ({', '.join(p.name for p in folders)}) "
+                         f"and videos ({', '.join(p.name for p in videos)}); a recording "
+                         f"folder holds one kind, one per camera (or a {METADATA_FILE})")
+    if len(videos) == 1 and not folders:
+        resolved = _from_composite_file(videos[0], cameras, grid, tile_px, fps)
+        resolved.inputs = {"recording": root}
+        return resolved
+    entries = sorted(folders or videos, key=lambda p: natural_key(p.stem if p.is_file()
+                                                                   else p.name))
+    if not entries:
+        raise InputError(f"{root}: no {METADATA_FILE}, and no per-camera image folders or "
+                         f"videos ({', '.join(VIDEO_SUFFIXES)}) in it (expected one "
+                         f"<camera>/ folder of frames or one <camera>.<video> per camera)")
+    names = [p.stem if p.is_file() else p.name for p in entries]
+    if len(set(names)) != len(names):
+        raise InputError(f"{root}: two videos for one camera name ({names})")
+    if folders and fps is None:
+        raise InputError(f"{root}: image folders carry no frame rate; give the trial's fps "
+                         f"(trial sheet column 'fps', or fps= / --fps) or a {METADATA_FILE}")
+    resolved = _from_mapping(dict(zip(names, entries)), cameras, fps)
+    resolved.inputs = {"recording": root}
     return resolved
 
 

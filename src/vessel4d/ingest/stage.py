@@ -85,8 +85,10 @@ def ingest_recording(source, out, *, cameras=None, layout=None, grid=(3, 3), til
     Parameters
     ----------
     source : path-like or mapping
-        A recording folder with ``recording.yaml`` (layout read from it), a composite
-        video file, or a mapping camera name -> video file or image folder.
+        A recording folder with ``recording.yaml`` (layout read from it); a folder
+        without one, of one image folder or one video per camera (names from the
+        folder or file names, natural order) or of a single composite video; a
+        composite video file; or a mapping camera name -> video file or image folder.
     out : path-like
         Destination ``frames.h5`` (written atomically; nothing is left on error).
     cameras : sequence of str, optional
@@ -102,7 +104,7 @@ def ingest_recording(source, out, *, cameras=None, layout=None, grid=(3, 3), til
         video size divided by the grid. Must tile the video exactly.
     fps : float, optional
         Source frame rate (Hz) overriding the video header or ``recording.yaml``;
-        required for a mapping to image folders.
+        required for image folders without ``recording.yaml``.
     start_s, end_s : float
         Trim: keep reference-clock times ``start_s <= t < end_s`` (s); ``end_s=None``
         keeps to the end of the common range.
@@ -188,8 +190,10 @@ def ingest_recording(source, out, *, cameras=None, layout=None, grid=(3, 3), til
                                              on_failure=sync_failure, polarity=sync_polarity,
                                              min_snr=sync_min_snr)
         except SyncError as exc:
-            raise InputError(f"{src.label}: sync: {exc} (sync_failure='zero' aligns such "
-                             f"views with offset 0, sync=False skips sync)") from None
+            raise InputError(f"{src.label}: sync: {exc}; to skip sync (views taken as "
+                             f"simultaneous), set ingest: sync: false in the config (vessel4d "
+                             f"ingest --no-sync, sync=False); sync_failure='zero' aligns only "
+                             f"such views with offset 0") from None
         log.info("sync offsets (frames, vs %s): %s", names[ref],
                  dict(zip(names, offsets.tolist())))
     else:

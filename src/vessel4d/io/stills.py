@@ -13,11 +13,11 @@ from pathlib import Path
 import numpy as np
 
 from vessel4d.errors import InputError
-from vessel4d.io.video import VideoStream, read_image
+from vessel4d.io.video import IMAGE_SUFFIXES, VideoStream, natural_key, read_image
 
-__all__ = ["IMAGE_SUFFIXES", "VIDEO_SUFFIXES", "camera_sources", "read_rgb_image", "read_stills"]
+__all__ = ["IMAGE_SUFFIXES", "VIDEO_SUFFIXES", "camera_sources", "natural_key", "read_rgb_image",
+           "read_stills"]
 
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
 VIDEO_SUFFIXES = (".mkv", ".mp4", ".avi", ".mov", ".webm")
 
 
@@ -49,7 +49,7 @@ def read_stills(
     Parameters
     ----------
     source : path-like
-        An image file; a folder of image files (read in sorted name order, so the
+        An image file; a folder of image files (read in natural name order, so the
         first name is the reference pose); or a video file (frames ``0,
         video_stride, 2 video_stride, ...``; frame 0 is the reference pose).
     camera : str
@@ -69,8 +69,9 @@ def read_stills(
         raise InputError(f"camera {camera}: calibration input {path} does not exist "
                          "(expected an image, a folder of images or a video)")
     if path.is_dir():
-        files = sorted(p for p in path.iterdir()
-                       if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+        files = sorted((p for p in path.iterdir()
+                        if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES),
+                       key=lambda p: natural_key(p.name))
         if not files:
             raise InputError(f"camera {camera}: folder {path} holds no images "
                              f"(expected files ending in {', '.join(IMAGE_SUFFIXES)})")
@@ -96,12 +97,6 @@ def _read_video(path: Path, *, camera: str, stride: int) -> list[tuple[str, np.n
         raise InputError(f"camera {camera}: video {path} has no frames")
     return frames
 
-
-
-def _natural_key(name: str):
-    import re
-
-    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", name)]
 
 
 def camera_sources(folder: str | os.PathLike) -> dict[str, Path]:
@@ -134,7 +129,7 @@ def camera_sources(folder: str | os.PathLike) -> dict[str, Path]:
     if not found:
         raise InputError(f"calibration folder {folder} holds no camera images, videos or "
                          "sub-folders")
-    order = sorted(found, key=_natural_key)
+    order = sorted(found, key=natural_key)
     meta = folder / "metadata.yaml"
     if meta.is_file():
         listed = folder_metadata(folder).get("cameras")

@@ -13,6 +13,7 @@ for a lossless RGB H.264 file such as :mod:`vessel4d.io.recording` writes).
 from __future__ import annotations
 
 import os
+import re
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -23,6 +24,12 @@ from vessel4d.errors import InputError
 
 #: Still-image suffixes an image folder may hold (compared case-insensitively).
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
+
+
+def natural_key(name: str) -> list:
+    """Sort key that orders embedded numbers by value (cam2 before cam10, frame9 before
+    frame10)."""
+    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", name)]
 
 
 class VideoStream:
@@ -109,8 +116,10 @@ class ImageFolderStream:
         self.path = Path(folder)
         if not self.path.is_dir():
             raise InputError(f"{self.path}: image folder not found")
-        self.files = sorted(p for p in self.path.iterdir()
-                            if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+        # Natural order: frame9.png before frame10.png (zero-padded names sort the same).
+        self.files = sorted((p for p in self.path.iterdir()
+                             if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES),
+                            key=lambda p: natural_key(p.name))
         if not self.files:
             raise InputError(f"{self.path}: no image files ({', '.join(IMAGE_SUFFIXES)}) found")
         if fps is None or not np.isfinite(fps) or fps <= 0:
