@@ -146,7 +146,9 @@ VALIDATED = TRIALS[
 # Rig sessions the front trials use (only these are calibrated).
 FRONT_SESSIONS = sorted({sheet_value(TRIALS, t, "session") for t in FRONT.index})
 # ... and the sessions the config asks for explicitly.
-CALIBRATED_SESSIONS = sorted(set(FRONT_SESSIONS) | set(config.get("calibrate_sessions", [])))
+CALIBRATED_SESSIONS = sorted(
+    set(FRONT_SESSIONS) | set(config.get("calibrate_sessions", []))
+)
 
 
 def check_sessions():

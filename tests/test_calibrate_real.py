@@ -11,6 +11,7 @@ authors' own measured camera centres.
 from __future__ import annotations
 
 import csv
+import json
 from pathlib import Path
 
 import cv2
@@ -267,3 +268,23 @@ def test_the_documented_real_rig_is_what_the_calibration_gives(result, views, tm
         "docs/calibration.md is stale: VESSEL4D_UPDATE_DOCS=1 python -m pytest "
         "tests/test_calibrate_real.py regenerates it")
     assert (DOC.parent / "images" / "real_calibration_corners.png").is_file()
+
+
+def test_the_command_line_stops_on_an_implausible_rig_unless_accepted(tmp_path):
+    import subprocess
+    import sys
+
+    images = [f"{n}={FOLDER / (n + '.png')}" for n in CAMERAS]
+    base = [sys.executable, "-m", "vessel4d.cli", "calibrate", "--images", *images,
+            "--marker", "blue", "--first-square", "black"]
+    bad = subprocess.run(base + ["--out", str(tmp_path / "bad.h5")], capture_output=True,
+                         text=True)
+    assert bad.returncode == 1
+    assert "the solved rig is implausible" in bad.stderr and "first_square: auto" in bad.stderr
+    assert not (tmp_path / "bad.h5").exists()
+    kept = subprocess.run(base + ["--accept-implausible", "--out", str(tmp_path / "kept.h5")],
+                          capture_output=True, text=True)
+    assert kept.returncode == 0, kept.stderr[-2000:]
+    assert "ACCEPTED explicitly" in kept.stderr
+    cal = read_artifact(tmp_path / "kept.h5", "calibration")
+    assert len(json.loads(cal.attrs["plausibility"])) == 3

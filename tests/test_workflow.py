@@ -407,3 +407,26 @@ def test_oracle_sweep_builds_every_table_and_figure(tmp_path):
     assert report.returncode == 0, report.stderr[-2000:]
     html = (wd / "report.html").read_text(errors="replace")
     assert "heatmaps.png" in html and "synthetic_validation.csv" in html
+
+
+def test_an_implausible_rig_stops_the_workflow_unless_the_session_accepts_it(workflow_dir):
+    wd = workflow_dir
+    # The real photographs with the wrong first-square colour forced: every camera lands
+    # on the wrong side of the board.
+    (wd / "config" / "black.yaml").write_text("calibration:\n  first_square: black\n")
+    target = "results/sessions/paper_rig_real/calibration.h5"
+    result = run_snakemake(wd, target, "--configfile", "config/black.yaml")
+    assert result.returncode != 0
+    log = (wd / "results" / "logs" / "sessions" / "paper_rig_real" / "calibrate.log").read_text()
+    assert "the solved rig is implausible" in log and "first_square: auto" in log
+    assert not (wd / target).exists()
+    sessions = (wd / "config" / "sessions.tsv").read_text().splitlines()
+    header = sessions[0] + "\taccept_implausible"
+    rows = [line + ("\tyes" if line.startswith("paper_rig_real\t") else "\t")
+            for line in sessions[1:] if not line.startswith("#")]
+    (wd / "config" / "accepting.tsv").write_text("\n".join([header, *rows]) + "\n")
+    result = run_snakemake(wd, target, "--configfile", "config/black.yaml", "--config",
+                           "sessions=config/accepting.tsv")
+    assert result.returncode == 0, result.stderr[-3000:]
+    cameras = pd.read_csv(wd / "results" / "sessions" / "paper_rig_real" / "cameras.csv")
+    assert (cameras["problems"] == "side").all()

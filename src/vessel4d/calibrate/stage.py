@@ -37,6 +37,7 @@ from vessel4d.calibrate.solve import (
     Calibration,
     calibrate_cameras,
     refine_calibration,
+    rms_per_camera,
     rms_per_view,
 )
 from vessel4d.errors import InputError
@@ -138,6 +139,35 @@ def _order_extra_view(image: np.ndarray, grid: np.ndarray, board: Board,
     best = min(candidates,
                key=lambda o: float(np.sum((apply_order(grid, o) - reference) ** 2)))
     return apply_order(grid, best)
+
+
+def _detect_camera(name: str, views: Sequence[np.ndarray], labels: Sequence[str],
+                   board: Board) -> list[tuple[str, np.ndarray, Detection]]:
+    """(label, image, detection) of every view of one camera in which the board is found.
+
+    The reference view (the first) must show the board; an extra view without it is
+    skipped with a warning.
+    """
+    if not views:
+        raise InputError(f"camera {name}: no calibration views")
+    size = views[0].shape[1::-1]
+    detections = []
+    for k, (label, image) in enumerate(zip(labels, views)):
+        if image.shape[1::-1] != size:
+            raise InputError(f"camera {name}: view {label} has size {image.shape[1::-1]}, "
+                             f"the reference {size}")
+        det = _detect(image, board)
+        if det is None and k == 0:
+            raise InputError(
+                f"camera {name}: no {board.inner_corners[0]} x {board.inner_corners[1]} "
+                f"inner-corner {board.kind} found in the reference view {labels[0]} "
+                f"(expected the whole board in view; detectors tried: "
+                f"{', '.join(_detectors_tried(board))})")
+        if det is None:
+            log.warning("camera %s: no board in %s; view skipped", name, label)
+            continue
+        detections.append((label, image, det))
+    return detections
 
 
 def _infer_first_square(votes: Mapping[str, str | None], board: Board, infer: bool
@@ -245,29 +275,11 @@ def calibrate_views(
     found: dict[str, list] = {}
     for name in tqdm(names, desc="calibrate: detect", disable=not progress, unit="camera"):
         cam_views = list(views[name])
-        if not cam_views:
-            raise InputError(f"camera {name}: no calibration views")
         cam_labels = list((labels or {}).get(name, [f"view {k}" for k in range(len(cam_views))]))
-        size = cam_views[0].shape[1::-1]
-        detections = []
-        for k, image in enumerate(cam_views):
-            if image.shape[1::-1] != size:
-                raise InputError(f"camera {name}: view {cam_labels[k]} has size "
-                                 f"{image.shape[1::-1]}, the reference {size}")
-            det = _detect(image, board)
-            if det is None and k == 0:
-                raise InputError(
-                    f"camera {name}: no {board.inner_corners[0]} x {board.inner_corners[1]} "
-                    f"inner-corner {board.kind} found in the reference view {cam_labels[0]} "
-                    f"(expected the whole board in view; detectors tried: "
-                    f"{', '.join(_detectors_tried(board))})")
-            if det is None:
-                log.warning("camera %s: no board in %s; view skipped", name, cam_labels[k])
-                continue
-            detections.append((cam_labels[k], image, det))
+        detections = _detect_camera(name, cam_views, cam_labels, board)
         marker = (find_marker(cam_views[0], detections[0][2].grid, board)
                   if chessboard and board.marker is not None else None)
-        found[name] = [detections, marker, size]
+        found[name] = [detections, marker, cam_views[0].shape[1::-1]]
     # Pass 2: one mark for the whole rig, then the first square's colour from the views
     # whose order is known.
     if chessboard and board.marker is not None:
@@ -324,7 +336,7 @@ def calibrate_views(
     if refine:
         cal = refine_calibration(cal, image_points, obj)
     view_rms = rms_per_view(cal, image_points, obj)
-    rms = np.array([float(np.sqrt(np.mean(r ** 2))) for r in view_rms])
+    rms = rms_per_camera(cal, image_points, obj)
     problems = check_rig(
         names, cal.centers(), grids, [o.order for o in orders],
         [o.candidates for o in orders], obj, cal.K, cal.dist, view_rms_px=view_rms,
