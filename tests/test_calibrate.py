@@ -639,3 +639,24 @@ def test_a_view_off_the_shared_model_is_an_rms_problem():
                            progress=False)
     assert kept.rms_px[2] > 3 * np.median(kept.rms_px)
     assert [p.check for p in kept.problems] == ["rms"]
+
+
+def test_the_other_renderers_board_a_small_round_dot_near_the_corner():
+    # The case of issue 15: 7 mm squares and a round blue dot whose centre is 3 mm
+    # beyond a corner (here radius 2 mm); the old fixed-offset search scored it just
+    # under its threshold and the prior then put two cameras in one place.
+    rig = cameras.paper_rig(scale=0.5)
+    board = Board(square_mm=7.0, marker="blue", marker_corner="x_end")
+    half = board.half_extent_mm()
+    dot = (MARKER_RGB, (half[0] + 3.0, -(half[1] + 3.0)), 2.0)
+    views = {n: [render.render_chessboard(rig, c, square_mm=7.0, marker=dot, supersample=2)]
+             for c, n in enumerate(rig.names)}
+    res = calibrate_views(views, board=board, progress=False)
+    corners = render.board_inner_corners(square_mm=7.0)
+    for c, name in enumerate(rig.names):
+        assert res.orders[c].source == "marker", (name, res.orders[c].marker.message)
+        uv = cameras.project(rig, c, corners)[0]
+        assert np.abs(res.image_points[c][0] - uv).max() < 0.5, name  # right order
+    err = np.linalg.norm(res.calibration.centers() - rig.centers(), axis=1)
+    assert err.max() < 2.0, err
+    assert res.problems == () and res.board.first_square == "black"
