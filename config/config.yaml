@@ -7,6 +7,11 @@
 # against the directory snakemake runs in (the repository root).
 trials: config/trials.tsv
 
+# Folder of every output of this study. Each shipped study config has its own
+# (results/quick, results/oracle, ...), so that running one never invalidates another's
+# outputs; a study of your own should name its own too.
+results: results
+
 # Rig-session sheet (tab-separated): one row per calibration session, named by the
 # trials' `session` column. Only sessions that some trial uses are calibrated, and those
 # listed in calibrate_sessions (to check a rig before recording with it): here the three

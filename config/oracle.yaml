@@ -12,6 +12,7 @@
 # Trial sheet (tab-separated): one row per trial. Relative paths in it are resolved
 # against the directory snakemake runs in (the repository root).
 trials: config/oracle_trials.tsv
+results: results/oracle
 
 # Rig-session sheet; only sessions that some trial uses are calibrated (none here).
 sessions: config/sessions.tsv

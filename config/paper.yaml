@@ -7,6 +7,8 @@
 # and the cpu-demo preset are what the tests and the measured numbers cover).
 # Everything not set here is as in config/config.yaml.
 
+results: results/paper
+
 synthetic:
   scale: 1.0               # the rig's own 1360 px views (f = 3200 px)
   n_frames: 111            # ~1000 frames over the nine views, as the paper trains on

@@ -5,3 +5,4 @@
 #   snakemake --cores 2 --configfile config/quick.yaml
 # Everything not set here is as in config/config.yaml.
 trials: config/quick_trials.tsv
+results: results/quick

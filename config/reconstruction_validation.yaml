@@ -5,3 +5,4 @@
 #   snakemake --cores 2 --configfile config/reconstruction_validation.yaml
 # Everything not set here is as in config/config.yaml.
 trials: config/reconstruction_trials.tsv
+results: results/reconstruction_validation

@@ -5,34 +5,32 @@ rule calibrate:
     input:
         images=session_calibration_input,
     output:
-        calibration="results/sessions/{session}/calibration.h5",
+        calibration=results_path("sessions/{session}/calibration.h5"),
         cameras=report(
-            "results/sessions/{session}/cameras.csv",
+            results_path("sessions/{session}/cameras.csv"),
             caption="../workflow/report/calibration_cameras.rst",
             category="Calibration",
             subcategory="{session}",
         ),
         corners=report(
-            "results/sessions/{session}/corners.png",
+            results_path("sessions/{session}/corners.png"),
             caption="../workflow/report/calibration_corners.rst",
             category="Calibration",
             subcategory="{session}",
         ),
         rig=report(
-            "results/sessions/{session}/rig.png",
+            results_path("sessions/{session}/rig.png"),
             caption="../workflow/report/calibration_rig.rst",
             category="Calibration",
             subcategory="{session}",
         ),
     log:
-        "results/logs/sessions/{session}/calibrate.log",
+        results_path("logs/sessions/{session}/calibrate.log"),
     benchmark:
-        "results/benchmarks/sessions/{session}/calibrate.tsv"
-    conda:
-        "../envs/vessel4d.yaml"
+        results_path("benchmarks/sessions/{session}/calibrate.tsv")
     params:
         options=calibration_options,
         session="{session}",
-        code=stage_digest("calibrate"),
+        code=script_code("calibrate"),
     script:
         "../workflow/scripts/calibrate.py"

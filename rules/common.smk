@@ -1,14 +1,34 @@
 # Validation of the config and the trial sheet, and input functions. No stage logic.
 import re
+from pathlib import Path
 
 import pandas as pd
 from snakemake.exceptions import WorkflowError
 from snakemake.utils import validate
 
-from vessel4d.provenance import stage_digest
+from vessel4d.provenance import code_digest
 from vessel4d.study import rois_file, user_curation_file
 
 validate(config, "../workflow/schemas/config.schema.yaml")
+
+# Every output of the study lives under this folder (config ``results``): studies of other
+# parameters but the same trial names (config/oracle.yaml, config/quick.yaml, ...) each
+# have their own, so running one never invalidates another's outputs. The generated tube
+# examples are the exception: named by their parameters, they are shared under
+# results/examples.
+RESULTS = config["results"].rstrip("/")
+
+
+def script_code(script):
+    """Digest of a rule's script and the vessel4d modules it can import (a ``code`` param:
+    Snakemake's own code trigger sees the script only; vessel4d.provenance)."""
+    return code_digest(Path(workflow.basedir) / "workflow" / "scripts" / f"{script}.py")
+
+
+def results_path(path):
+    """``path`` inside the study's results folder."""
+    return f"{RESULTS}/{path}"
+
 
 TRIAL_COLUMNS = [
     "trial",
@@ -223,12 +243,13 @@ def rois_input(wildcards):
             trial,
             sheet_value(TRIALS, trial, "rois"),
             synthetic_source=synthetic_source(trial) if is_synthetic(trial) else None,
+            results=RESULTS,
         )
     )
 
 
 def ground_truth(wildcards):
-    return f"results/synthetic/{synthetic_source(wildcards.trial)}/gt.h5"
+    return f"{RESULTS}/synthetic/{synthetic_source(wildcards.trial)}/gt.h5"
 
 
 def validation_source(wildcards):
@@ -245,7 +266,7 @@ def curation_input(wildcards):
     if edited:
         return [str(edited)]
     if config["auto_curation"]["apply"]:
-        return [f"results/trials/{wildcards.trial}/curation_suggested.yaml"]
+        return [f"{RESULTS}/trials/{wildcards.trial}/curation_suggested.yaml"]
     return []
 
 
@@ -254,7 +275,7 @@ def suggestion_views(wildcards):
     trial = wildcards.trial
     if trial in ORACLE.index:
         trial = TRIALS.loc[trial, "source"]
-    return [f"results/trials/{trial}/views.h5"] if trial in FRONT.index else []
+    return [f"{RESULTS}/trials/{trial}/views.h5"] if trial in FRONT.index else []
 
 
 VALIDATION_TABLES = [
@@ -365,40 +386,51 @@ FIGURES = [
 ]
 
 ALL_OUTPUTS = [
-    *expand("results/trials/{trial}/summary.csv", trial=ANALYSED.index),
-    *expand("results/trials/{trial}/metrics.csv", trial=ANALYSED.index),
-    *(["results/study_summary.csv"] if len(ANALYSED) else []),
-    *expand("results/synthetic/{trial}/gt.h5", trial=SYNTHETIC.index),
-    *expand("results/synthetic/{trial}/preview_views.png", trial=SYNTHETIC.index),
-    *expand("results/synthetic/{trial}/preview_deformation.png", trial=SYNTHETIC.index),
-    *expand("results/validation/{trial}.csv", trial=VALIDATED.index),
-    *expand("results/trials/{trial}/curation_suggested.yaml", trial=ANALYSED.index),
-    *expand("results/trials/{trial}/paraview", trial=ANALYSED.index),
-    *expand("results/trials/{trial}/clusters_t0.ply", trial=ANALYSED.index),
-    *(["results/tables/auto_curation.csv"] if len(VALIDATED) else []),
+    *expand(results_path("trials/{trial}/summary.csv"), trial=ANALYSED.index),
+    *expand(results_path("trials/{trial}/metrics.csv"), trial=ANALYSED.index),
+    *([results_path("study_summary.csv")] if len(ANALYSED) else []),
+    *expand(results_path("synthetic/{trial}/gt.h5"), trial=SYNTHETIC.index),
+    *expand(results_path("synthetic/{trial}/preview_views.png"), trial=SYNTHETIC.index),
+    *expand(
+        results_path("synthetic/{trial}/preview_deformation.png"), trial=SYNTHETIC.index
+    ),
+    *expand(results_path("validation/{trial}.csv"), trial=VALIDATED.index),
+    *expand(
+        results_path("trials/{trial}/curation_suggested.yaml"), trial=ANALYSED.index
+    ),
+    *expand(results_path("trials/{trial}/paraview"), trial=ANALYSED.index),
+    *expand(results_path("trials/{trial}/clusters_t0.ply"), trial=ANALYSED.index),
+    *([results_path("tables/auto_curation.csv")] if len(VALIDATED) else []),
     *(
-        expand("results/tables/{stem}.csv", stem=VALIDATION_TABLES)
+        expand(results_path("tables/{stem}.csv"), stem=VALIDATION_TABLES)
         if HAS_PULL_VALIDATION
         else []
     ),
     *(
-        expand("results/figures/{name}.png", name=FIGURES)
+        expand(results_path("figures/{name}.png"), name=FIGURES)
         if HAS_VALIDATION_FIGURES
         else []
     ),
-    *(expand("results/tables/{name}", name=CONDITION_TABLES) if COMPARED else []),
-    *(expand("results/figures/{name}.png", name=CONDITION_FIGURES) if COMPARED else []),
+    *(expand(results_path("tables/{name}"), name=CONDITION_TABLES) if COMPARED else []),
+    *(
+        expand(results_path("figures/{name}.png"), name=CONDITION_FIGURES)
+        if COMPARED
+        else []
+    ),
     *expand(
-        "results/videos/{trial}_{kind}.mp4",
+        results_path("videos/{trial}_{kind}.mp4"),
         trial=ANALYSED.index,
         kind=["displacement", "stress"],
     ),
-    *expand("results/sessions/{session}/calibration.h5", session=CALIBRATED_SESSIONS),
-    *expand("results/trials/{trial}/views.h5", trial=FRONT.index),
     *expand(
-        "results/trials/{trial}/reconstruction/preview.png", trial=RECONSTRUCTED.index
+        results_path("sessions/{session}/calibration.h5"), session=CALIBRATED_SESSIONS
     ),
-    *expand("results/validation/{trial}_front.csv", trial=FRONT_SYNTHETIC.index),
+    *expand(results_path("trials/{trial}/views.h5"), trial=FRONT.index),
+    *expand(
+        results_path("trials/{trial}/reconstruction/preview.png"),
+        trial=RECONSTRUCTED.index,
+    ),
+    *expand(results_path("validation/{trial}_front.csv"), trial=FRONT_SYNTHETIC.index),
 ]
 
 
@@ -408,8 +440,8 @@ def trial_session(wildcards):
 
 def recording_input(wildcards):
     if TRIALS.loc[wildcards.trial, "source_format"] == "synthetic":
-        return f"results/synthetic/{wildcards.trial}/recording"
-    return TRIALS.loc[wildcards.trial, "source"]
+        return f"{RESULTS}/synthetic/{wildcards.trial}/recording"
+    return in_study(TRIALS.loc[wildcards.trial, "source"])
 
 
 def ingest_options(wildcards):
@@ -431,8 +463,13 @@ def ingest_options(wildcards):
     return options
 
 
+def in_study(path):
+    """A sheet path with ``{results}`` standing for the study's results folder."""
+    return path.replace("{results}", RESULTS)
+
+
 def session_calibration_input(wildcards):
-    return SESSIONS.loc[wildcards.session, "calibration"]
+    return in_study(SESSIONS.loc[wildcards.session, "calibration"])
 
 
 def parse_order_overrides(text, session):
@@ -465,7 +502,7 @@ def calibration_options(wildcards):
 
 
 def trial_calibration(wildcards):
-    return f"results/sessions/{trial_session(wildcards)}/calibration.h5"
+    return f"{RESULTS}/sessions/{trial_session(wildcards)}/calibration.h5"
 
 
 def prompts_input(wildcards):

@@ -3,57 +3,53 @@
 
 rule heatmap_metrics:
     input:
-        tracks=expand("results/trials/{trial}/tracks.h5", trial=FIGURE_PULLS),
-        gts=[f"results/synthetic/{synthetic_source(t)}/gt.h5" for t in FIGURE_PULLS],
+        tracks=expand(results_path("trials/{trial}/tracks.h5"), trial=FIGURE_PULLS),
+        gts=[f"{RESULTS}/synthetic/{synthetic_source(t)}/gt.h5" for t in FIGURE_PULLS],
     output:
-        table="results/tables/heatmaps.csv",
+        table=results_path("tables/heatmaps.csv"),
     log:
-        "results/logs/heatmap_metrics.log",
-    conda:
-        "../envs/vessel4d.yaml"
+        results_path("logs/heatmap_metrics.log"),
     params:
         labels=[
             f"{synthetic_magnitude(synthetic_source(t)):g} mm" for t in FIGURE_PULLS
         ],
-        code=stage_digest("validate"),
+        code=script_code("heatmap_metrics"),
     script:
         "../workflow/scripts/heatmap_metrics.py"
 
 
 rule validation_figures:
     input:
-        metrics=expand("results/trials/{trial}/metrics.h5", trial=FIGURE_TRIALS),
-        gts=[f"results/synthetic/{synthetic_source(t)}/gt.h5" for t in FIGURE_TRIALS],
-        rois=expand("results/validation/{trial}_rois.csv", trial=FIGURE_TRIALS),
-        heatmaps="results/tables/heatmaps.csv",
+        metrics=expand(results_path("trials/{trial}/metrics.h5"), trial=FIGURE_TRIALS),
+        gts=[f"{RESULTS}/synthetic/{synthetic_source(t)}/gt.h5" for t in FIGURE_TRIALS],
+        rois=expand(results_path("validation/{trial}_rois.csv"), trial=FIGURE_TRIALS),
+        heatmaps=results_path("tables/heatmaps.csv"),
     output:
         figures=[
             report(
-                f"results/figures/{name}.png",
+                f"{RESULTS}/figures/{name}.png",
                 caption=f"../workflow/report/figures/{name}.rst",
                 category="Synthetic validation figures",
             )
             for name in FIGURES
         ],
     log:
-        "results/logs/validation_figures.log",
-    conda:
-        "../envs/vessel4d.yaml"
+        results_path("logs/validation_figures.log"),
     params:
         options=config["validation"],
-        code=stage_digest("figures"),
+        code=script_code("validation_figures"),
     script:
         "../workflow/scripts/validation_figures.py"
 
 
 rule condition_comparison:
     input:
-        study="results/study_summary.csv",
-        metrics=expand("results/trials/{trial}/metrics.h5", trial=COMPARED),
+        study=results_path("study_summary.csv"),
+        metrics=expand(results_path("trials/{trial}/metrics.h5"), trial=COMPARED),
     output:
         **{
             name.replace(".", "_"): report(
-                f"results/tables/{name}",
+                f"{RESULTS}/tables/{name}",
                 caption="../workflow/report/condition_tables.rst",
                 category="Condition comparison",
             )
@@ -61,16 +57,14 @@ rule condition_comparison:
         },
         **{
             name: report(
-                f"results/figures/{name}.png",
+                f"{RESULTS}/figures/{name}.png",
                 caption=f"../workflow/report/figures/{name}.rst",
                 category="Condition comparison",
             )
             for name in CONDITION_FIGURES
         },
     log:
-        "results/logs/condition_comparison.log",
-    conda:
-        "../envs/vessel4d.yaml"
+        results_path("logs/condition_comparison.log"),
     params:
         trials=COMPARED,
         options=dict(
@@ -83,25 +77,23 @@ rule condition_comparison:
             },
             synthetic=[is_synthetic(t) for t in COMPARED],
         ),
-        code=stage_digest("conditions"),
+        code=script_code("condition_comparison"),
     script:
         "../workflow/scripts/condition_comparison.py"
 
 
 rule trial_videos:
     input:
-        tracks="results/trials/{trial}/tracks.h5",
-        metrics="results/trials/{trial}/metrics.h5",
+        tracks=results_path("trials/{trial}/tracks.h5"),
+        metrics=results_path("trials/{trial}/metrics.h5"),
     output:
-        displacement="results/videos/{trial}_displacement.mp4",
-        stress="results/videos/{trial}_stress.mp4",
+        displacement=results_path("videos/{trial}_displacement.mp4"),
+        stress=results_path("videos/{trial}_stress.mp4"),
     log:
-        "results/logs/{trial}/videos.log",
-    conda:
-        "../envs/vessel4d.yaml"
+        results_path("logs/{trial}/videos.log"),
     params:
         synthetic=lambda wildcards: is_synthetic(wildcards.trial),
         trial="{trial}",
-        code=stage_digest("videos"),
+        code=script_code("trial_videos"),
     script:
         "../workflow/scripts/trial_videos.py"

@@ -3,52 +3,46 @@
 
 rule cluster:
     input:
-        trajectories="results/trials/{trial}/trajectories.h5",
+        trajectories=results_path("trials/{trial}/trajectories.h5"),
     output:
-        clusters="results/trials/{trial}/clusters.h5",
+        clusters=results_path("trials/{trial}/clusters.h5"),
     log:
-        "results/logs/{trial}/cluster.log",
+        results_path("logs/{trial}/cluster.log"),
     benchmark:
-        "results/benchmarks/{trial}/cluster.tsv"
-    conda:
-        "../envs/vessel4d.yaml"
+        results_path("benchmarks/{trial}/cluster.tsv")
     params:
         options={**config["filter"], **config["cluster"]},
         trial="{trial}",
-        code=stage_digest("cluster"),
+        code=script_code("cluster"),
     script:
         "../workflow/scripts/cluster.py"
 
 
 rule build_graph:
     input:
-        trajectories="results/trials/{trial}/trajectories.h5",
-        clusters="results/trials/{trial}/clusters.h5",
+        trajectories=results_path("trials/{trial}/trajectories.h5"),
+        clusters=results_path("trials/{trial}/clusters.h5"),
     output:
-        graph="results/trials/{trial}/graph.h5",
+        graph=results_path("trials/{trial}/graph.h5"),
     log:
-        "results/logs/{trial}/graph.log",
-    conda:
-        "../envs/vessel4d.yaml"
+        results_path("logs/{trial}/graph.log"),
     params:
         options=config["graph"],
         trial="{trial}",
-        code=stage_digest("graph"),
+        code=script_code("build_graph"),
     script:
         "../workflow/scripts/build_graph.py"
 
 
 rule suggest_curation:
     input:
-        graph="results/trials/{trial}/graph.h5",
-        trajectories="results/trials/{trial}/trajectories.h5",
+        graph=results_path("trials/{trial}/graph.h5"),
+        trajectories=results_path("trials/{trial}/trajectories.h5"),
         views=suggestion_views,
     output:
-        suggestions="results/trials/{trial}/curation_suggested.yaml",
+        suggestions=results_path("trials/{trial}/curation_suggested.yaml"),
     log:
-        "results/logs/{trial}/suggest_curation.log",
-    conda:
-        "../envs/vessel4d.yaml"
+        results_path("logs/{trial}/suggest_curation.log"),
     params:
         options={
             key: value
@@ -57,44 +51,40 @@ rule suggest_curation:
         },
         min_opacity=config["filter"]["min_opacity"],
         trial="{trial}",
-        code=stage_digest("suggest_curation"),
+        code=script_code("suggest_curation"),
     script:
         "../workflow/scripts/suggest_curation.py"
 
 
 rule curate:
     input:
-        graph="results/trials/{trial}/graph.h5",
+        graph=results_path("trials/{trial}/graph.h5"),
         curation=curation_input,
     output:
-        graph="results/trials/{trial}/graph_curated.h5",
+        graph=results_path("trials/{trial}/graph_curated.h5"),
     log:
-        "results/logs/{trial}/curate.log",
-    conda:
-        "../envs/vessel4d.yaml"
+        results_path("logs/{trial}/curate.log"),
     params:
         trial="{trial}",
-        code=stage_digest("curate"),
+        code=script_code("curate"),
     script:
         "../workflow/scripts/curate.py"
 
 
 rule track:
     input:
-        trajectories="results/trials/{trial}/trajectories.h5",
-        clusters="results/trials/{trial}/clusters.h5",
-        graph="results/trials/{trial}/graph_curated.h5",
+        trajectories=results_path("trials/{trial}/trajectories.h5"),
+        clusters=results_path("trials/{trial}/clusters.h5"),
+        graph=results_path("trials/{trial}/graph_curated.h5"),
     output:
-        tracks="results/trials/{trial}/tracks.h5",
+        tracks=results_path("trials/{trial}/tracks.h5"),
     log:
-        "results/logs/{trial}/track.log",
+        results_path("logs/{trial}/track.log"),
     benchmark:
-        "results/benchmarks/{trial}/track.tsv"
-    conda:
-        "../envs/vessel4d.yaml"
+        results_path("benchmarks/{trial}/track.tsv")
     params:
         options=config["coherence"],
         trial="{trial}",
-        code=stage_digest("track"),
+        code=script_code("track"),
     script:
         "../workflow/scripts/track.py"

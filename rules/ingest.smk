@@ -6,18 +6,16 @@ rule ingest:
     input:
         source=recording_input,
     output:
-        frames="results/trials/{trial}/frames.h5",
+        frames=results_path("trials/{trial}/frames.h5"),
     log:
-        "results/logs/{trial}/ingest.log",
+        results_path("logs/{trial}/ingest.log"),
     benchmark:
-        "results/benchmarks/{trial}/ingest.tsv"
+        results_path("benchmarks/{trial}/ingest.tsv")
     wildcard_constraints:
         trial=names_regex(FRONT),
-    conda:
-        "../envs/vessel4d.yaml"
     params:
         options=ingest_options,
         trial="{trial}",
-        code=stage_digest("ingest"),
+        code=script_code("ingest"),
     script:
         "../workflow/scripts/ingest.py"

@@ -5,35 +5,33 @@
 
 rule reconstruct:
     input:
-        views="results/trials/{trial}/views.h5",
+        views=results_path("trials/{trial}/views.h5"),
     output:
-        trajectories="results/trials/{trial}/trajectories.h5",
-        log_csv="results/trials/{trial}/reconstruction/training_log.csv",
-        psnr_csv="results/trials/{trial}/reconstruction/psnr.csv",
+        trajectories=results_path("trials/{trial}/trajectories.h5"),
+        log_csv=results_path("trials/{trial}/reconstruction/training_log.csv"),
+        psnr_csv=results_path("trials/{trial}/reconstruction/psnr.csv"),
         preview_png=report(
-            "results/trials/{trial}/reconstruction/preview.png",
+            results_path("trials/{trial}/reconstruction/preview.png"),
             caption="../workflow/report/reconstruction_preview.rst",
             category="Reconstruction",
             subcategory="{trial}",
         ),
     log:
-        "results/logs/{trial}/reconstruct.log",
+        results_path("logs/{trial}/reconstruct.log"),
     wildcard_constraints:
         trial=names_regex(RECONSTRUCTED),
     # Expensive and deterministic: reusable across checkouts with
     # SNAKEMAKE_OUTPUT_CACHE=... snakemake --cache (docs/workflow.md); cached rules
     # cannot have a benchmark file, the wall time is in the log.
     cache: "omit-software"
-    conda:
-        "../envs/vessel4d.yaml"
     threads: reconstruction_threads()
     params:
         options=reconstruction_options,
         # Unfinished runs resume from here (kept out of the outputs, which Snakemake
         # deletes after a failure); deleted once the trajectories are written.
-        checkpoint_dir="results/trials/{trial}/reconstruction",
+        checkpoint_dir=results_path("trials/{trial}/reconstruction"),
         trial="{trial}",
-        code=stage_digest("reconstruct"),
+        code=script_code("reconstruct"),
     script:
         "../workflow/scripts/reconstruct.py"
 
@@ -42,13 +40,11 @@ rule import_trajectories:
     input:
         source=trial_field("source"),
     output:
-        trajectories="results/trials/{trial}/trajectories.h5",
+        trajectories=results_path("trials/{trial}/trajectories.h5"),
     log:
-        "results/logs/{trial}/import.log",
+        results_path("logs/{trial}/import.log"),
     wildcard_constraints:
         trial=names_regex(IMPORTED),
-    conda:
-        "../envs/vessel4d.yaml"
     params:
         options=lambda wildcards: dict(
             source_format=TRIALS.loc[wildcards.trial, "source_format"],
@@ -56,7 +52,7 @@ rule import_trajectories:
             fps=optional_number(TRIALS.loc[wildcards.trial, "fps"]),
         ),
         trial="{trial}",
-        code=stage_digest("import"),
+        code=script_code("import_trajectories"),
     script:
         "../workflow/scripts/import_trajectories.py"
 
@@ -65,16 +61,14 @@ rule oracle_trajectories:
     input:
         gt=ground_truth,
     output:
-        trajectories="results/trials/{trial}/trajectories.h5",
+        trajectories=results_path("trials/{trial}/trajectories.h5"),
     log:
-        "results/logs/{trial}/oracle.log",
+        results_path("logs/{trial}/oracle.log"),
     wildcard_constraints:
         trial=names_regex(ORACLE),
-    conda:
-        "../envs/vessel4d.yaml"
     params:
         options=config["oracle"],
         trial="{trial}",
-        code=stage_digest("oracle"),
+        code=script_code("oracle_trajectories"),
     script:
         "../workflow/scripts/oracle_trajectories.py"

@@ -9,50 +9,46 @@ rule example_tube:
     wildcard_constraints:
         condition="pull|bulk",
         magnitude="[0-9]+(\\.[0-9]+)?",
-    conda:
-        "../envs/vessel4d.yaml"
     params:
         options=lambda wildcards: dict(
             condition=wildcards.condition,
             magnitude_mm=float(wildcards.magnitude),
             **config["example"],
         ),
-        code=stage_digest("example"),
+        code=script_code("example_tube"),
     script:
         "../workflow/scripts/example_tube.py"
 
 
 rule synthesize:
     output:
-        gt="results/synthetic/{trial}/gt.h5",
-        rois="results/synthetic/{trial}/rois.yaml",
-        recording=directory("results/synthetic/{trial}/recording"),
-        calibration=directory("results/synthetic/{trial}/calibration"),
+        gt=results_path("synthetic/{trial}/gt.h5"),
+        rois=results_path("synthetic/{trial}/rois.yaml"),
+        recording=directory(results_path("synthetic/{trial}/recording")),
+        calibration=directory(results_path("synthetic/{trial}/calibration")),
         views=report(
-            "results/synthetic/{trial}/preview_views.png",
+            results_path("synthetic/{trial}/preview_views.png"),
             caption="../workflow/report/synthetic_views.rst",
             category="Synthetic phantom",
             subcategory="{trial}",
         ),
         deformation=report(
-            "results/synthetic/{trial}/preview_deformation.png",
+            results_path("synthetic/{trial}/preview_deformation.png"),
             caption="../workflow/report/synthetic_deformation.rst",
             category="Synthetic phantom",
             subcategory="{trial}",
         ),
     log:
-        "results/logs/{trial}/synthesize.log",
+        results_path("logs/{trial}/synthesize.log"),
     wildcard_constraints:
         trial=names_regex(SYNTHETIC),
     # Expensive and deterministic: reusable across checkouts with
     # SNAKEMAKE_OUTPUT_CACHE=... snakemake --cache (docs/workflow.md); cached rules
     # cannot have a benchmark file, the wall time is in the log.
     cache: "omit-software"
-    conda:
-        "../envs/vessel4d.yaml"
     params:
         options=synthetic_options,
         trial="{trial}",
-        code=stage_digest("synthesize"),
+        code=script_code("synthesize"),
     script:
         "../workflow/scripts/synthesize.py"

@@ -33,6 +33,7 @@ reconstruction:
 """
 
 QUICK = ("--configfile", "config/quick.yaml")
+QUICK_RESULTS = "results/quick"  # config/quick.yaml: results
 QUICK_FAST = ("--configfile", "config/quick.yaml", "config/fast_reconstruction.yaml")
 
 
@@ -49,38 +50,38 @@ def test_quick_study_runs_deterministically_and_reruns_nothing(tmp_path):
         result = run_snakemake(wd, *QUICK_FAST, "--cache", env=cache)
         assert result.returncode == 0, result.stderr[-3000:]
         logs[wd] = result.stdout + result.stderr
-    for output in ("results/trials/synth_pull_3mm/trajectories.h5",
-                   "results/synthetic/synth_pull_3mm/gt.h5"):
+    for output in ("results/quick/trials/synth_pull_3mm/trajectories.h5",
+                   "results/quick/synthetic/synth_pull_3mm/gt.h5"):
         assert f"Moving output file {output} to cache" in logs[first], output
         assert f"Moving output file {output} to cache" not in logs[second], output
         assert f"Symlinking output file {output} from cache" in logs[second], output
     # Taken from the cache, the job never ran: its log stays empty.
-    job_log = "results/logs/synth_pull_3mm/reconstruct.log"
+    job_log = "results/quick/logs/synth_pull_3mm/reconstruct.log"
     assert "reconstruct_trial finished in" in (first / job_log).read_text()
     assert (second / job_log).read_text() == ""
     digests = result_digests(first)
-    assert "results/trials/tube_pull/metrics.h5" in digests
-    assert "results/study_summary.csv" in digests
+    assert "results/quick/trials/tube_pull/metrics.h5" in digests
+    assert "results/quick/study_summary.csv" in digests
     for name in ("gt.h5", "rois.yaml", "preview_views.png", "preview_deformation.png",
                  "recording/cam5/000019.png", "calibration/cam9.png"):
-        assert f"results/synthetic/synth_pull_3mm/{name}" in digests, name
-    validation = pd.read_csv(first / "results" / "validation" / "synth_pull_3mm_oracle.csv")
+        assert f"results/quick/synthetic/synth_pull_3mm/{name}" in digests, name
+    validation = pd.read_csv(first / QUICK_RESULTS / "validation" / "synth_pull_3mm_oracle.csv")
     assert validation.loc[0, "source"] == "oracle" and validation.loc[0, "precision_1mm"] >= 0.99
     assert digests == result_digests(second)
-    summary = pd.read_csv(first / "results" / "study_summary.csv")
+    summary = pd.read_csv(first / QUICK_RESULTS / "study_summary.csv")
     assert set(summary["trial"]) == {"tube_pull", "tube_bulk", "synth_pull_3mm_oracle",
                                      "synth_pull_3mm"}
     for name in ("trajectories.h5", "reconstruction/psnr.csv", "reconstruction/preview.png",
                  "reconstruction/training_log.csv"):
-        assert f"results/trials/synth_pull_3mm/{name}" in digests, name
-    assert not (first / "results" / "trials" / "synth_pull_3mm" / "reconstruction"
+        assert f"results/quick/trials/synth_pull_3mm/{name}" in digests, name
+    assert not (first / QUICK_RESULTS / "trials" / "synth_pull_3mm" / "reconstruction"
                 / "checkpoint.pt").exists()
     bulk = summary[(summary.trial == "tube_bulk") & (summary.roi != "whole_vessel")]
     np.testing.assert_allclose(bulk["max_median_displacement_mm"], 14.0, atol=0.02)
     for log in ("import", "cluster", "graph", "curate", "track", "metrics"):
-        assert (first / "results" / "logs" / "tube_pull" / f"{log}.log").is_file()
+        assert (first / QUICK_RESULTS / "logs" / "tube_pull" / f"{log}.log").is_file()
     # auto comparison: the imported tube trials are the only non-validation conditions.
-    comparison = pd.read_csv(first / "results" / "tables" / "condition_summary.csv")
+    comparison = pd.read_csv(first / QUICK_RESULTS / "tables" / "condition_summary.csv")
     assert list(dict.fromkeys(comparison["condition"])) == ["pull", "bulk"]
     assert (comparison["n"] == 1).all() and comparison["ci_low"].isna().all()
     dry = run_snakemake(first, "-n", *QUICK_FAST)
@@ -89,6 +90,44 @@ def test_quick_study_runs_deterministically_and_reruns_nothing(tmp_path):
     _check_reruns(first, tmp_path)
     _check_front(first)
     _check_reconstruction(first)
+    _check_oracle_sweep(first)
+
+
+def _check_oracle_sweep(wd):
+    """The paper's sweep with the oracle source, run in the quick study's checkout: the
+    analysis itself adds almost no error, and neither study invalidates the other."""
+    import imageio.v3 as iio
+
+    from vessel4d.io import read_artifact
+
+    result = run_snakemake(wd, "--configfile", "config/oracle.yaml", timeout=900)
+    assert result.returncode == 0, result.stderr[-3000:]
+    results = wd / "results" / "oracle"
+    for stem in ("synthetic_validation", "synthetic_validation_supp", "regional_summary",
+                 "scf_ablation"):
+        assert (results / "tables" / f"{stem}.csv").is_file()
+        assert r"\toprule" in (results / "tables" / f"{stem}.tex").read_text()
+    for png in sorted((results / "figures").glob("*.png")):
+        assert iio.imread(png).ndim == 3
+    assert len(list((results / "figures").glob("*.png"))) == 13
+    assert len(list((results / "videos").glob("oracle_*.mp4"))) == 12
+    table1 = pd.read_csv(results / "tables" / "synthetic_validation.csv")
+    assert list(table1["condition"]) == ["Bulk", "1 mm", "2 mm", "3 mm", "4 mm", "5 mm"]
+    assert (table1["source"] == "oracle").all()
+    assert (table1["precision"] >= 0.99).all()
+    ablation = pd.read_csv(results / "tables" / "scf_ablation.csv").set_index(["metric", "condition"])
+    assert abs(ablation.loc[("Displacement (mm)", "w/ SCF"), "slope"] - 1.0) <= 0.02
+    assert ablation.loc[("Displacement (mm)", "w/ SCF"), "n_pairs"] == 25
+    bulk = read_artifact(results / "trials" / "oracle_bulk" / "metrics.h5", "metrics")
+    assert np.median(np.abs(bulk["scf/edge_stress_mpa"][-1])) < 0.002
+    # Same trial names, other parameters, own results folder: nothing reruns either way.
+    for study in (QUICK, ("--configfile", "config/oracle.yaml")):
+        dry = run_snakemake(wd, "-n", *study)
+        assert "Nothing to be done" in dry.stdout + dry.stderr, (study, dry.stdout[-3000:])
+    report = run_snakemake(wd, "--configfile", "config/oracle.yaml", "--report", "report.html")
+    assert report.returncode == 0, report.stderr[-2000:]
+    html = (wd / "report.html").read_text(errors="replace")
+    assert "heatmaps.png" in html and "synthetic_validation.csv" in html
 
 
 DOWNSTREAM_OF_TRACK = {"track", "metrics", "trial_videos", "validate_trial", "study_summary",
@@ -98,8 +137,8 @@ DOWNSTREAM_OF_TRACK = {"track", "metrics", "trial_videos", "validate_trial", "st
 def _check_reruns(wd, tmp_path):
     """Content-addressed reruns (dry runs on the built quick study)."""
     # Touching inputs without changing them reruns nothing (checksums, profile limit).
-    for path in ("results/trials/tube_pull/trajectories.h5",
-                 "results/trials/synth_pull_3mm/views.h5", "resources/rois/tube.yaml"):
+    for path in ("results/quick/trials/tube_pull/trajectories.h5",
+                 "results/quick/trials/synth_pull_3mm/views.h5", "resources/rois/tube.yaml"):
         (wd / path).touch()
     dry = run_snakemake(wd, "-n", *QUICK_FAST)
     assert "Nothing to be done" in dry.stdout + dry.stderr, dry.stdout[-3000:]
@@ -143,18 +182,18 @@ def _check_reconstruction(wd):
         assert upstream not in jobs, jobs
     result = run_snakemake(wd, *QUICK, timeout=900)
     assert result.returncode == 0, result.stderr[-3000:]
-    row = pd.read_csv(wd / "results" / "validation" / "synth_pull_3mm.csv").iloc[0]
+    row = pd.read_csv(wd / QUICK_RESULTS / "validation" / "synth_pull_3mm.csv").iloc[0]
     assert row["source"] == "4dgs"
     assert row["precision_1mm"] >= 0.90
     assert row["cd_mm"] <= 2.0
-    rois = pd.read_csv(wd / "results" / "validation" / "synth_pull_3mm_rois.csv")
+    rois = pd.read_csv(wd / QUICK_RESULTS / "validation" / "synth_pull_3mm_rois.csv")
     error = (rois["scf_displacement_mm"] - rois["gt_displacement_mm"]).abs()
     assert (error <= 0.3).all(), rois[["roi", "gt_displacement_mm", "scf_displacement_mm"]]
-    psnr = pd.read_csv(wd / "results" / "trials" / "synth_pull_3mm" / "reconstruction"
+    psnr = pd.read_csv(wd / QUICK_RESULTS / "trials" / "synth_pull_3mm" / "reconstruction"
                        / "psnr.csv")
     assert psnr["psnr_db"].min() > 20.0
     # Issue 8's targets for the automatic curation, on the 4DGS graph and the oracle's.
-    scores = pd.read_csv(wd / "results" / "tables" / "auto_curation.csv")
+    scores = pd.read_csv(wd / QUICK_RESULTS / "tables" / "auto_curation.csv")
     scores = scores.set_index(["trial", "label"])["fraction_removed"]
     for trial in ("synth_pull_3mm", "synth_pull_3mm_oracle"):
         assert scores[(trial, "outside")] >= 0.90, scores
@@ -182,7 +221,7 @@ def _check_front(wd):
     `recording` trial of the session (issue acceptance values)."""
     from vessel4d.io import read_artifact
 
-    front = pd.read_csv(wd / "results" / "validation" / "synth_pull_3mm_front.csv")
+    front = pd.read_csv(wd / QUICK_RESULTS / "validation" / "synth_pull_3mm_front.csv")
     assert len(front) == 9
     assert (front["rms_px"] < 0.3).all()
     assert (front[["fx_rel_error", "fy_rel_error"]] < 0.01).all().all()
@@ -190,44 +229,44 @@ def _check_front(wd):
     assert (front["order_source"] == "marker").all()
     assert (front["iou_min"] >= 0.95).all()
     assert (front["points_near_mask_min"] >= 0.99).all()
-    frames = read_artifact(wd / "results" / "trials" / "synth_pull_3mm" / "frames.h5", "frames")
+    frames = read_artifact(wd / QUICK_RESULTS / "trials" / "synth_pull_3mm" / "frames.h5", "frames")
     np.testing.assert_array_equal(frames["sync/offset_frames"], [0, 1, 0, 2, 0, 1, 0, 0, 1])
     assert frames["images"].shape[:2] == (9, 20)
 
     sheet = (wd / "config" / "quick_trials.tsv").read_text()
     header = sheet.splitlines()[0] + "\tstart_s\n"
-    row = ["rec", "pull", "results/synthetic/synth_pull_3mm/recording", "recording", "", "",
+    row = ["rec", "pull", "results/quick/synthetic/synth_pull_3mm/recording", "recording", "", "",
            "", "", "", "synth_rig", "0.3"]
     # The same frames laid out as a lab's capture leaves them: one image folder per
     # camera and nothing else (no recording.yaml), the frame rate in the sheet.
     import shutil
 
     plain = wd / "recordings" / "plain"
-    for cam in sorted((wd / "results" / "synthetic" / "synth_pull_3mm" / "recording").iterdir()):
+    for cam in sorted((wd / QUICK_RESULTS / "synthetic" / "synth_pull_3mm" / "recording").iterdir()):
         if cam.is_dir():
             shutil.copytree(cam, plain / cam.name)
     assert not (plain / "recording.yaml").exists()
     plain_row = ["rec_plain", "pull", "recordings/plain", "recording", "", "20",
-                 "results/synthetic/synth_pull_3mm/rois.yaml", "", "", "synth_rig", "0.3"]
+                 "results/quick/synthetic/synth_pull_3mm/rois.yaml", "", "", "synth_rig", "0.3"]
     synthetic = next(line for line in sheet.splitlines() if line.startswith("synth_pull_3mm\t"))
     # The session's stills come from the synthetic trial, so it stays in the sheet.
     (wd / "config" / "rec_trials.tsv").write_text(
         header + synthetic + "\t\n" + "\t".join(row) + "\n" + "\t".join(plain_row) + "\n")
-    result = run_snakemake(wd, "results/trials/rec/views.h5",
-                           "results/trials/rec_plain/summary.csv", *QUICK_FAST, "--config",
+    result = run_snakemake(wd, "results/quick/trials/rec/views.h5",
+                           "results/quick/trials/rec_plain/summary.csv", *QUICK_FAST, "--config",
                            "trials=config/rec_trials.tsv")
     assert result.returncode == 0, result.stderr[-3000:]
-    rec = read_artifact(wd / "results" / "trials" / "rec" / "frames.h5", "frames")
+    rec = read_artifact(wd / QUICK_RESULTS / "trials" / "rec" / "frames.h5", "frames")
     np.testing.assert_array_equal(rec["images"], frames["images"])
-    views = read_artifact(wd / "results" / "trials" / "rec" / "views.h5", "views")
-    ours = read_artifact(wd / "results" / "trials" / "synth_pull_3mm" / "views.h5", "views")
+    views = read_artifact(wd / QUICK_RESULTS / "trials" / "rec" / "views.h5", "views")
+    ours = read_artifact(wd / QUICK_RESULTS / "trials" / "synth_pull_3mm" / "views.h5", "views")
     np.testing.assert_array_equal(views["images"], ours["images"])
     np.testing.assert_allclose(views["K"], ours["K"])
     # The plain folder: the same frames, and the trial runs through to its metrics.
-    flat = read_artifact(wd / "results" / "trials" / "rec_plain" / "frames.h5", "frames")
+    flat = read_artifact(wd / QUICK_RESULTS / "trials" / "rec_plain" / "frames.h5", "frames")
     assert flat.attrs["source_layout"] == "images" and flat.attrs["fps"] == 20.0
     np.testing.assert_array_equal(flat["images"], frames["images"])
-    summary = pd.read_csv(wd / "results" / "trials" / "rec_plain" / "summary.csv")
+    summary = pd.read_csv(wd / QUICK_RESULTS / "trials" / "rec_plain" / "summary.csv")
     assert "whole_vessel" in set(summary["roi"]) and len(summary) >= 2
     assert np.isfinite(summary["max_median_displacement_mm"]).all()
 
@@ -374,39 +413,6 @@ def test_ply_folder_and_trajectories_sources_agree_with_npy(workflow_dir, tube_n
                                        rtol=1e-4, atol=1e-6, err_msg=f"{name} {column}")
     cluster_log = (workflow_dir / "results" / "logs" / "ply" / "cluster.log").read_text()
     assert "skipped" not in cluster_log  # PLY carries opacity and scales
-
-
-def test_oracle_sweep_builds_every_table_and_figure(tmp_path):
-    """The paper's sweep with the oracle source: the analysis itself adds almost no error."""
-    import imageio.v3 as iio
-
-    from vessel4d.io import read_artifact
-
-    wd = copy_workflow(tmp_path / "sweep")
-    result = run_snakemake(wd, "--configfile", "config/oracle.yaml", timeout=900)
-    assert result.returncode == 0, result.stderr[-3000:]
-    results = wd / "results"
-    for stem in ("synthetic_validation", "synthetic_validation_supp", "regional_summary",
-                 "scf_ablation"):
-        assert (results / "tables" / f"{stem}.csv").is_file()
-        assert r"\toprule" in (results / "tables" / f"{stem}.tex").read_text()
-    for png in sorted((results / "figures").glob("*.png")):
-        assert iio.imread(png).ndim == 3
-    assert len(list((results / "figures").glob("*.png"))) == 13
-    assert len(list((results / "videos").glob("oracle_*.mp4"))) == 12
-    table1 = pd.read_csv(results / "tables" / "synthetic_validation.csv")
-    assert list(table1["condition"]) == ["Bulk", "1 mm", "2 mm", "3 mm", "4 mm", "5 mm"]
-    assert (table1["source"] == "oracle").all()
-    assert (table1["precision"] >= 0.99).all()
-    ablation = pd.read_csv(results / "tables" / "scf_ablation.csv").set_index(["metric", "condition"])
-    assert abs(ablation.loc[("Displacement (mm)", "w/ SCF"), "slope"] - 1.0) <= 0.02
-    assert ablation.loc[("Displacement (mm)", "w/ SCF"), "n_pairs"] == 25
-    bulk = read_artifact(results / "trials" / "oracle_bulk" / "metrics.h5", "metrics")
-    assert np.median(np.abs(bulk["scf/edge_stress_mpa"][-1])) < 0.002
-    report = run_snakemake(wd, "--configfile", "config/oracle.yaml", "--report", "report.html")
-    assert report.returncode == 0, report.stderr[-2000:]
-    html = (wd / "report.html").read_text(errors="replace")
-    assert "heatmaps.png" in html and "synthetic_validation.csv" in html
 
 
 def test_an_implausible_rig_stops_the_workflow_unless_the_session_accepts_it(workflow_dir):

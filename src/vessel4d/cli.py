@@ -384,7 +384,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="study config relative to --workdir; its 'trials' key names the sheet")
     p.add_argument("--variant", choices=("scf", "raw"), default="scf", help="which tracks")
     p.add_argument("--out", help="folder for paraview/ and clusters_t0.ply "
-                                 "(default: results/trials/TRIAL, where the workflow puts them)")
+                                 "(default: <results>/trials/TRIAL, where the workflow puts them)")
     p.set_defaults(func=_export_vtk)
 
     _editor_parser(sub, "curate", "browser editor of a trial's curation file (t = 0 graph; "

@@ -19,7 +19,9 @@ from collections.abc import Mapping
 import numpy as np
 
 from vessel4d.errors import InputError
-from vessel4d.validation import bland_altman, linear_agreement
+from vessel4d.plotting import (AXIS_NAMES, DPI, RC_PARAMS, projection_axes, pyplot, save_png,
+                               title as plot_title)
+from vessel4d.validation.agreement import bland_altman, linear_agreement
 
 __all__ = [
     "plot_agreement",
@@ -29,54 +31,10 @@ __all__ = [
     "plot_stress_histogram",
 ]
 
-#: Default resolution of the PNGs (dots per inch); figure sizes are in inches.
-DPI = 300
-
-# Font sizes in points; the smallest (8 pt) is the floor for a printed figure.
-_RC = {
-    "font.size": 9,
-    "axes.titlesize": 9,
-    "axes.labelsize": 9,
-    "xtick.labelsize": 8,
-    "ytick.labelsize": 8,
-    "legend.fontsize": 8,
-    "figure.titlesize": 10,
-    "axes.unicode_minus": True,
-}
-
-_AXIS_NAMES = ("x", "y", "z")
 _PAGE_WIDTH_IN = 7.2  # a double-column figure
 
 
 # ----------------------------------------------------------------------- helpers
-
-
-def pyplot():
-    """matplotlib.pyplot on the non-interactive Agg backend."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def save_png(fig, path, dpi: int) -> None:
-    """Write ``fig`` as PNG atomically, without the (version-bearing) Software tag."""
-    from vessel4d.io import atomic_path
-
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=dpi, metadata={"Software": None})
-
-
-def _title(title: str, synthetic: bool, *, width: int = 70) -> str:
-    # A title that already says so is not prefixed twice; long titles wrap rather
-    # than run off the figure.
-    import textwrap
-
-    if synthetic and not str(title).upper().startswith("SYNTHETIC"):
-        title = f"SYNTHETIC: {title}"
-    return "\n".join(textwrap.wrap(str(title), width))
 
 
 def fmt3(value: float, *, trailing_zeros: bool = True) -> str:
@@ -105,17 +63,6 @@ def _vector(values, name: str) -> np.ndarray:
     if arr.ndim != 1:
         raise InputError(f"{name} must be a 1-D array, got shape {arr.shape}")
     return arr
-
-
-def projection_axes(axes) -> tuple[int, int]:
-    """Validate a pair of distinct world axes (0, 1, 2) for a 2-D projection."""
-    try:
-        a, b = (int(k) for k in axes)
-    except (TypeError, ValueError):
-        raise InputError(f"axes must be two world axes out of 0, 1, 2, got {axes!r}") from None
-    if a == b or not {a, b} <= {0, 1, 2}:
-        raise InputError(f"axes must be two distinct world axes out of 0, 1, 2, got {axes!r}")
-    return a, b
 
 
 def _text_width_in(texts, fontsize: float) -> float:
@@ -292,7 +239,7 @@ def plot_agreement(reference, measured, labels, path, *, quantity: str, unit: st
             raise InputError(f"labels must have one entry per pair ({x.size}), "
                              f"got {len(labels)}")
     plt = pyplot()
-    with plt.rc_context(_RC):
+    with plt.rc_context(RC_PARAMS):
         fig, (ax_a, ax_b) = plt.subplots(1, 2, figsize=(_PAGE_WIDTH_IN, 3.5), dpi=dpi,
                                          layout="constrained")
         try:
@@ -348,7 +295,7 @@ def plot_agreement(reference, measured, labels, path, *, quantity: str, unit: st
             ax_b.set_xlabel(f"{quantity}, mean of GT and Ours ({unit})")
             ax_b.set_ylabel(f"{quantity}, Ours \u2212 GT ({unit})")
             ax_b.set_title(f"(B) Bland\u2013Altman (SD with ddof = {int(ddof)})", loc="left")
-            fig.suptitle(_title(title, synthetic))
+            fig.suptitle(plot_title(title, synthetic))
             if labels is not None:
                 fig.canvas.draw()
                 renderer = fig.canvas.get_renderer()
@@ -424,7 +371,7 @@ def plot_heatmaps(conditions, matrices, path, *, title: str, synthetic: bool = T
     plt = pyplot()
     import matplotlib.colors as mcolors
 
-    with plt.rc_context(_RC):
+    with plt.rc_context(RC_PARAMS):
         fig, axs = plt.subplots(nrows, ncols, figsize=figsize, dpi=dpi,
                                 layout="constrained", squeeze=False)
         try:
@@ -461,7 +408,7 @@ def plot_heatmaps(conditions, matrices, path, *, title: str, synthetic: bool = T
                 ax.set_title(name)
                 fig.colorbar(image, ax=ax, location="bottom", label=name, shrink=0.95,
                              aspect=18, pad=0.03)
-            fig.suptitle(_title(title, synthetic))
+            fig.suptitle(plot_title(title, synthetic))
             save_png(fig, path, dpi)
         finally:
             plt.close(fig)
@@ -599,7 +546,7 @@ def plot_graph_maps(panels, path, *, quantity: str, unit: str, vmax: float | Non
 
     norm = mcolors.Normalize(vmin=0.0, vmax=vmax)
     colormap = plt.get_cmap(cmap)
-    with plt.rc_context(_RC):
+    with plt.rc_context(RC_PARAMS):
         fig, axs = plt.subplots(rows, ncols, figsize=figsize, dpi=dpi, layout="constrained",
                                 squeeze=False, sharex=True, sharey=True)
         try:
@@ -630,16 +577,16 @@ def plot_graph_maps(panels, path, *, quantity: str, unit: str, vmax: float | Non
                 ax.xaxis.set_major_locator(MaxNLocator(5 if panel_w > 2.5 else 3))
                 ax.yaxis.set_major_locator(MaxNLocator(max(2, min(5, int(panel_h / 0.3)))))
                 if k // ncols == rows - 1 or k + ncols >= n:
-                    ax.set_xlabel(f"{_AXIS_NAMES[a]} (mm)")
+                    ax.set_xlabel(f"{AXIS_NAMES[a]} (mm)")
                     ax.tick_params(labelbottom=True)
                 if k % ncols == 0:
-                    ax.set_ylabel(f"{_AXIS_NAMES[b]} (mm)")
+                    ax.set_ylabel(f"{AXIS_NAMES[b]} (mm)")
             mappable = plt.cm.ScalarMappable(norm=norm, cmap=colormap)
             fig.colorbar(mappable, ax=used, label=f"{quantity} ({unit})",
                          extend="max" if saturated else "neither",
                          location="bottom" if below else "right",
                          shrink=0.6 if below else 0.9, aspect=30 if below else 20)
-            fig.suptitle(_title(title, synthetic))
+            fig.suptitle(plot_title(title, synthetic))
             save_png(fig, path, dpi)
         finally:
             plt.close(fig)
@@ -691,7 +638,7 @@ def plot_stress_histogram(values_mpa, path, *, title: str, synthetic: bool = Tru
     stats = {"median": float(np.median(v)), "p90": float(np.percentile(v, 90)),
              "max": float(v.max())}
     plt = pyplot()
-    with plt.rc_context(_RC):
+    with plt.rc_context(RC_PARAMS):
         fig, ax = plt.subplots(figsize=(3.5, 2.8), dpi=dpi, layout="constrained")
         try:
             top = stats["max"] if stats["max"] > 0 else 1.0
@@ -706,7 +653,7 @@ def plot_stress_histogram(values_mpa, path, *, title: str, synthetic: bool = Tru
             ax.set_xlabel(r"stress proxy $|\sigma_e|$ (MPa)")
             ax.set_ylabel("count (log scale)")
             ax.legend(loc="upper right", title=f"n = {v.size}", title_fontsize=8)
-            ax.set_title(_title(title, synthetic, width=55), fontsize=9)
+            ax.set_title(plot_title(title, synthetic, width=55), fontsize=9)
             save_png(fig, path, dpi)
         finally:
             plt.close(fig)
@@ -786,7 +733,7 @@ def plot_regional_bars(rois, groups, path, *, quantity: str, unit: str, title: s
     span = (hi - lo) if hi > lo else 1.0
     headroom = 0.28 if vertical else 0.14
     plt = pyplot()
-    with plt.rc_context(_RC):
+    with plt.rc_context(RC_PARAMS):
         fig, ax = plt.subplots(figsize=(figw, 3.0), dpi=dpi, layout="constrained")
         try:
             x = np.arange(R)
@@ -825,7 +772,7 @@ def plot_regional_bars(rois, groups, path, *, quantity: str, unit: str, title: s
             # Legend in a row above the frame: inside it would cover bars or labels.
             ax.legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), ncols=min(G, 5),
                       frameon=False, borderaxespad=0.2)
-            fig.suptitle(_title(title, synthetic))
+            fig.suptitle(plot_title(title, synthetic))
             save_png(fig, path, dpi)
         finally:
             plt.close(fig)

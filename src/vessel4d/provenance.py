@@ -1,87 +1,189 @@
-"""Digests of the code each stage runs, for Snakemake's rerun triggers and cache.
+"""Digests of the code each workflow job runs, for Snakemake's rerun triggers and cache.
 
 Snakemake's code trigger and its between-workflow cache key only see a rule's own
-``script:`` text, not the vessel4d modules the script calls. Each rule therefore
-passes :func:`stage_digest` as a param: editing ``graph/coherence.py`` changes the
-``track`` digest only, so exactly ``track`` and what depends on its output rerun.
-Modules are located without being imported, so computing digests is cheap.
+``script:`` text, not the vessel4d modules the script calls. Each rule therefore passes
+:func:`code_digest` of its script as a param: a SHA-256 over the script and every
+vessel4d module in its *import closure*, read from the sources with :mod:`ast` (nothing
+is imported). The closure follows every ``import`` statement, also those inside
+functions (the lazy imports run when the stage runs), the package ``__init__`` modules
+an import executes, and the names a lazy package exports (``_LAZY_EXPORTS``), so it is
+exactly what a job can execute. Editing ``graph/coherence.py`` thus changes the digest of
+``track`` and of no job upstream of it; editing a paper figure changes no digest of a
+stage that draws none. ``tests/test_provenance.py`` compares the closure with the
+modules a stage really loads.
+
+Imports under ``if TYPE_CHECKING:`` are skipped (they never run). Dynamic imports
+(``importlib.import_module``) are not followed; the package uses none, and the test
+would catch one.
 """
 
 from __future__ import annotations
 
+import ast
 import hashlib
 import importlib.util
+import os
 from functools import lru_cache
+from pathlib import Path
 
-_IO = ("vessel4d.io.artifact", "vessel4d.io.formats", "vessel4d.errors", "vessel4d.runner")
+PACKAGE = "vessel4d"
 
-_STAGES = "vessel4d.stages"
-
-#: The vessel4d modules whose source determines each stage's output (besides the
-#: shared I/O modules).
-STAGE_MODULES: dict[str, tuple[str, ...]] = {
-    "example": (_STAGES, "vessel4d.examples"),
-    "synthesize": (_STAGES, "vessel4d.synthetic.phantom", "vessel4d.synthetic.deform",
-                   "vessel4d.synthetic.cameras", "vessel4d.synthetic.render",
-                   "vessel4d.synthetic.generate", "vessel4d.synthetic.figures",
-                   "vessel4d.figures", "vessel4d.validation.agreement",
-                   "vessel4d.io.recording"),
-    "import": (_STAGES, "vessel4d.io.importers"),
-    "cluster": (_STAGES, "vessel4d.graph.filtering", "vessel4d.graph.clustering"),
-    "graph": (_STAGES, "vessel4d.graph.tracking", "vessel4d.graph.delaunay"),
-    "curate": (_STAGES, "vessel4d.graph.curation", "vessel4d.io.regions"),
-    "suggest_curation": (_STAGES, "vessel4d.graph.autocurate", "vessel4d.graph.curation",
-                         "vessel4d.io.regions"),
-    "validate_curation": (_STAGES, "vessel4d.validation.curation", "vessel4d.graph.curation",
-                          "vessel4d.io.regions"),
-    "export_vtk": (_STAGES, "vessel4d.io.vtk"),
-    "track": (_STAGES, "vessel4d.graph.tracking", "vessel4d.graph.coherence",
-              "vessel4d.geometry"),
-    "metrics": (_STAGES, "vessel4d.metrics", "vessel4d.geometry", "vessel4d.io.regions"),
-    "oracle": (_STAGES, "vessel4d.synthetic.oracle", "vessel4d.synthetic.phantom"),
-    "validate": (_STAGES, "vessel4d.validation.trial", "vessel4d.validation.geometry",
-                 "vessel4d.metrics", "vessel4d.geometry", "vessel4d.io.regions"),
-    "tables": (_STAGES, "vessel4d.tables", "vessel4d.validation.agreement"),
-    "figures": (_STAGES, "vessel4d.figures", "vessel4d.tables", "vessel4d.metrics",
-                "vessel4d.validation.agreement"),
-    "videos": (_STAGES, "vessel4d.videos", "vessel4d.figures",
-               "vessel4d.validation.agreement"),
-    "study": (_STAGES,),
-    "conditions": (_STAGES, "vessel4d.conditions", "vessel4d.figures", "vessel4d.tables"),
-    "ingest": ("vessel4d.ingest.sync", "vessel4d.ingest.select", "vessel4d.ingest.sources",
-               "vessel4d.ingest.stage", "vessel4d.io.video", "vessel4d.io.recording"),
-    "segment": ("vessel4d.segment.threshold", "vessel4d.segment.coverage",
-                "vessel4d.segment.stage", "vessel4d.segment.sam2", "vessel4d.io.prompts",
-                "vessel4d.figures"),
-    "calibrate": ("vessel4d.calibrate.board", "vessel4d.calibrate.detect",
-                  "vessel4d.calibrate.order", "vessel4d.calibrate.solve",
-                  "vessel4d.calibrate.report", "vessel4d.calibrate.stage", "vessel4d.io.stills",
-                  "vessel4d.figures"),
-    "views": ("vessel4d.views",),
-    "reconstruct": tuple(f"vessel4d.reconstruct.{name}" for name in (
-        "config", "deformation", "diagnostics", "gaussians", "hexplane", "init", "optim",
-        "raster", "raster_gsplat", "raster_torch", "registration", "stage", "strategy",
-        "train")) + (
-        "vessel4d.views", "vessel4d.figures"),
-    "validate_front": ("vessel4d.front_validation", "vessel4d.validation.front"),
-}
 
 @lru_cache(maxsize=None)
-def _module_source(name: str) -> bytes:
-    spec = importlib.util.find_spec(name)
-    if spec is None or spec.origin is None:
-        raise ImportError(f"cannot locate module {name}")
-    with open(spec.origin, "rb") as fh:
-        return fh.read()
+def _package_root() -> Path:
+    # find_spec of a top-level package does not import it.
+    spec = importlib.util.find_spec(PACKAGE)
+    if spec is None or not spec.submodule_search_locations:
+        raise ImportError(f"cannot locate the {PACKAGE} package")
+    return Path(next(iter(spec.submodule_search_locations)))
 
 
-def stage_digest(stage: str) -> str:
-    """SHA-256 (hex, first 16 chars) over the sources a stage depends on.
+def module_file(name: str) -> Path | None:
+    """Source file of package module ``name`` (``vessel4d.a.b``), or None if none exists."""
+    parts = name.split(".")
+    if parts[0] != PACKAGE:
+        return None
+    base = _package_root().joinpath(*parts[1:])
+    candidates = [base / "__init__.py"] + ([base.with_suffix(".py")] if len(parts) > 1 else [])
+    return next((path for path in candidates if path.is_file()), None)
 
-    The shared I/O modules are part of every digest.
+
+def _is_type_checking(test: ast.expr) -> bool:
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
+
+
+class _Imports(ast.NodeVisitor):
+    """(module, names) of every import statement that can run, relative ones resolved."""
+
+    def __init__(self, package: str):
+        self.package = package
+        self.found: list[tuple[str, tuple[str, ...]]] = []
+
+    def visit_If(self, node: ast.If) -> None:
+        if _is_type_checking(node.test):
+            for child in node.orelse:
+                self.visit(child)
+            return
+        self.generic_visit(node)
+
+    def visit_Import(self, node: ast.Import) -> None:
+        for alias in node.names:
+            self.found.append((alias.name, ()))
+
+    def visit_ImportFrom(self, node: ast.ImportFrom) -> None:
+        base = node.module or ""
+        if node.level:
+            anchor = self.package.split(".")
+            anchor = anchor[: len(anchor) - node.level + 1]
+            base = ".".join(anchor + ([base] if base else []))
+        self.found.append((base, tuple(alias.name for alias in node.names)))
+
+
+@lru_cache(maxsize=None)
+def _parse(path: Path) -> ast.Module:
+    return ast.parse(path.read_bytes(), filename=str(path))
+
+
+@lru_cache(maxsize=None)
+def lazy_exports(name: str) -> dict[str, str]:
+    """``{attribute: module}`` of a package that loads its exports on first access.
+
+    Read from a module-level ``_LAZY_EXPORTS = {...}`` dict literal in the package's
+    ``__init__.py``; empty for every other module.
     """
-    modules = sorted(set(STAGE_MODULES[stage]) | set(_IO))
+    path = module_file(name)
+    if path is None or path.name != "__init__.py":
+        return {}
+    for node in _parse(path).body:
+        if isinstance(node, (ast.Assign, ast.AnnAssign)):
+            targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+            if any(isinstance(t, ast.Name) and t.id == "_LAZY_EXPORTS" for t in targets):
+                return dict(ast.literal_eval(node.value))
+    return {}
+
+
+def _with_parents(name: str) -> list[str]:
+    # Importing a.b.c runs a/__init__ and a/b/__init__ first.
+    parts = name.split(".")
+    return [".".join(parts[: k + 1]) for k in range(len(parts))]
+
+
+def _imported_modules(path: Path, package: str) -> set[str]:
+    """Package modules one source file can import."""
+    visitor = _Imports(package)
+    visitor.visit(_parse(path))
+    modules: set[str] = set()
+    for base, names in visitor.found:
+        if base.split(".")[0] != PACKAGE:
+            continue
+        targets = [base]
+        lazy = lazy_exports(base)
+        if not names:
+            # ``import vessel4d.graph``: any attribute may be used later.
+            targets += lazy.values()
+        for attr in names:
+            if attr == "*":
+                targets += lazy.values()
+            elif module_file(f"{base}.{attr}") is not None:
+                targets.append(f"{base}.{attr}")
+            elif attr in lazy:
+                targets.append(lazy[attr])
+        for target in targets:
+            if module_file(target) is None:
+                raise ImportError(f"{path}: imports {target}, which is not a module of "
+                                  f"{PACKAGE}")
+            modules.update(_with_parents(target))
+    return modules
+
+
+def _own_package(name: str, path: Path) -> str:
+    return name if path.name == "__init__.py" else name.rpartition(".")[0]
+
+
+@lru_cache(maxsize=None)
+def _closure_of_module(name: str) -> frozenset[str]:
+    seen: set[str] = set()
+    todo = [name]
+    while todo:
+        current = todo.pop()
+        if current in seen:
+            continue
+        seen.add(current)
+        path = module_file(current)
+        if path is None:
+            raise ImportError(f"cannot locate module {current}")
+        todo.extend(_imported_modules(path, _own_package(current, path)) - seen)
+        todo.extend(set(_with_parents(current)) - seen)
+    return frozenset(seen)
+
+
+def import_closure(entry: str | os.PathLike) -> tuple[str, ...]:
+    """Sorted names of the vessel4d modules that ``entry`` can execute.
+
+    Parameters
+    ----------
+    entry : str or path-like
+        A module name (``"vessel4d.stages.track"``) or the path of a script outside
+        the package (a rule's ``workflow/scripts/*.py``).
+    """
+    if isinstance(entry, str) and entry.split(".")[0] == PACKAGE and module_file(entry):
+        return tuple(sorted(_closure_of_module(entry)))
+    path = Path(entry)
+    modules: set[str] = set()
+    for name in _imported_modules(path, ""):
+        modules |= _closure_of_module(name)
+    return tuple(sorted(modules))
+
+
+def code_digest(entry: str | os.PathLike) -> str:
+    """SHA-256 (hex, first 16 characters) over ``entry`` and its import closure.
+
+    ``entry`` as in :func:`import_closure`; a script's own bytes are part of the digest.
+    """
     digest = hashlib.sha256()
-    for name in modules:
-        digest.update(name.encode() + b"\0" + _module_source(name) + b"\0")
+    if not (isinstance(entry, str) and module_file(entry)):
+        digest.update(b"script\0" + Path(entry).read_bytes() + b"\0")
+    for name in import_closure(entry):
+        digest.update(name.encode() + b"\0" + module_file(name).read_bytes() + b"\0")
     return digest.hexdigest()[:16]

@@ -1,7 +1,7 @@
 """Where a trial's files live in a workflow checkout (for the CLI's ``TRIAL`` commands).
 
-The workflow's layout (``results/trials/<trial>/...``) and the trial sheet named by
-the config's ``trials`` key decide the paths; the rules (``rules/common.smk``) use
+The workflow's layout (``<results>/trials/<trial>/...``, the config's ``results``
+folder) and the trial sheet named by the config's ``trials`` key decide the paths; the rules (``rules/common.smk``) use
 the same two conventions for the user-edited files:
 
 - curation: the sheet's ``curation`` cell, else ``resources/curation/<trial>.yaml``
@@ -39,7 +39,7 @@ def default_rois_path(trial: str) -> Path:
 
 
 def rois_file(trial: str, cell: str | None, *, synthetic_source: str | None = None,
-              workdir: str | os.PathLike = ".") -> Path:
+              workdir: str | os.PathLike = ".", results: str | os.PathLike = "results") -> Path:
     """The ROI file the workflow reads for a trial (relative to ``workdir``).
 
     Parameters
@@ -52,13 +52,15 @@ def rois_file(trial: str, cell: str | None, *, synthetic_source: str | None = No
         ``rois.yaml`` is the fallback; None for every other trial.
     workdir : path-like, optional
         Where ``resources/`` is looked for.
+    results : path-like, optional
+        The study's results folder (config key ``results``), relative to ``workdir``.
     """
     if cell:
         return Path(cell)
     edited = default_rois_path(trial)
     if synthetic_source is None or (Path(workdir) / edited).is_file():
         return edited
-    return Path("results/synthetic") / synthetic_source / "rois.yaml"
+    return Path(results) / "synthetic" / synthetic_source / "rois.yaml"
 
 
 def user_curation_file(trial: str, cell: str | None, *,
@@ -154,9 +156,11 @@ def trial_files(trial: str, *, workdir: str | os.PathLike = ".",
     if row.get("source_format") in ("synthetic", "oracle"):
         synthetic = row["source"] if row["source_format"] == "oracle" else trial
     rois_cell = row.get("rois", "")
-    rois = rois_file(trial, rois_cell, synthetic_source=synthetic, workdir=workdir)
+    results = str(config.get("results", "results"))
+    rois = rois_file(trial, rois_cell, synthetic_source=synthetic, workdir=workdir,
+                     results=results)
     rois_target = Path(rois_cell) if rois_cell else default_rois_path(trial)
     return TrialFiles(trial=trial, workdir=workdir,
-                      trial_dir=workdir / "results" / "trials" / trial,
+                      trial_dir=workdir / results / "trials" / trial,
                       curation=workdir / curation, rois=workdir / rois,
                       rois_target=workdir / rois_target)

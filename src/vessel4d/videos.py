@@ -15,11 +15,10 @@ import math
 import numpy as np
 
 from vessel4d.errors import InputError
-from vessel4d.figures import projection_axes
+from vessel4d.plotting import AXIS_NAMES, projection_axes
 
 __all__ = ["write_graph_video"]
 
-_AXIS_NAMES = ("x", "y", "z")
 # Inches of the figure width; the dpi then follows from the pixel width, so the
 # layout (and the font size relative to the frame) is the same at every size_px.
 _FIG_WIDTH_IN = 9.6
@@ -165,7 +164,7 @@ def write_graph_video(points, edges, values, path, *, quantity: str, unit: str,
     from matplotlib.collections import LineCollection
     from matplotlib.figure import Figure
 
-    from vessel4d.figures import _title
+    from vessel4d.plotting import title as plot_title
     from vessel4d.io import atomic_path
 
     # Union box of every frame: fixed limits make the motion visible.
@@ -200,12 +199,12 @@ def write_graph_video(points, edges, values, path, *, quantity: str, unit: str,
         ax.set_xlim(lo[0], hi[0])
         ax.set_ylim(lo[1], hi[1])
         ax.set_aspect("equal", adjustable="box")
-        ax.set_xlabel(f"{_AXIS_NAMES[a]} (mm)")
-        ax.set_ylabel(f"{_AXIS_NAMES[b]} (mm)")
+        ax.set_xlabel(f"{AXIS_NAMES[a]} (mm)")
+        ax.set_ylabel(f"{AXIS_NAMES[b]} (mm)")
         fig.colorbar(ScalarMappable(norm=norm, cmap=colormap), ax=ax,
                      label=f"{quantity} ({unit})", extend="max" if saturated else "neither",
                      shrink=0.85)
-        fig.suptitle(_title(title, synthetic))
+        fig.suptitle(plot_title(title, synthetic))
         # Above the frame (never over the graph); monospaced digits keep the label
         # from jittering as the numbers change.
         label = ax.text(0.0, 1.015, "", transform=ax.transAxes, ha="left", va="bottom",

@@ -9,6 +9,14 @@ properties:
   sessions:
     type: string
     description: path of the tab-separated rig-session sheet
+  results:
+    type: string
+    default: results
+    # relative, inside the workflow directory, no parent steps
+    pattern: "^(?!/)(?!.*(^|/)\\.\\.(/|$))[A-Za-z0-9_./-]+$"
+    description: >-
+      folder every output of this study is written to; each shipped study has its own,
+      so running one never invalidates another's outputs
   calibrate_sessions:
     type: array
     items: {type: string}

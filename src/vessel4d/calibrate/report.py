@@ -1,7 +1,7 @@
 """Calibration report: corner figure, rig figure and per-camera CSV.
 
 Figures use the Agg backend and the deterministic PNG writer of
-:mod:`vessel4d.figures`; the CSV is written atomically through
+:mod:`vessel4d.plotting`; the CSV is written atomically through
 :func:`vessel4d.io.atomic_path`.
 """
 
@@ -14,7 +14,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from vessel4d.figures import pyplot, save_png
+from vessel4d.plotting import pyplot, save_png
 
 __all__ = ["CSV_COLUMNS", "cameras_markdown", "plot_corners", "plot_rig", "write_report_csv"]
 

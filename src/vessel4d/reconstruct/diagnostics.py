@@ -137,7 +137,7 @@ def preview_grid(renders, targets, names, path, *, frame: int = 0, title: str = 
     """
     from pathlib import Path
 
-    from vessel4d.figures import pyplot, save_png
+    from vessel4d.plotting import pyplot, save_png
 
     r, g = _view_stacks(renders, targets, "preview_grid")
     n_views, n_frames = r.shape[:2]

@@ -92,7 +92,7 @@ def plot_coverage(path, view_names: Sequence[str], time_s: np.ndarray, coverage:
 
     Flicker frames are marked with a red cross on their view's line.
     """
-    from vessel4d.figures import pyplot, save_png
+    from vessel4d.plotting import pyplot, save_png
 
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(7.2, 3.6))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from vessel4d.figures import pyplot, save_png
+from vessel4d.plotting import pyplot, save_png
 
 
 def plot_views(views: np.ndarray, names, path, *, title: str) -> None:
