@@ -31,12 +31,12 @@ rule validation_figures:
                 caption=f"../workflow/report/figures/{name}.rst",
                 category="Synthetic validation figures",
             )
-            for name in FIGURES
+            for name in VALIDATION_FIGURES
         ],
     log:
         results_path("logs/validation_figures.log"),
     params:
-        options=config["validation"],
+        options=STUDY.config["validation"],
         code=script_code("validation_figures"),
     script:
         "../workflow/scripts/validation_figures.py"
@@ -69,12 +69,8 @@ rule condition_comparison:
         trials=COMPARED,
         options=dict(
             conditions=COMPARED_CONDITIONS,
-            confidence=config["comparison"]["confidence"],
-            replicates={
-                t: r
-                for t in COMPARED
-                if (r := sheet_value(TRIALS, t, "replicate")) is not None
-            },
+            confidence=STUDY.config["comparison"]["confidence"],
+            replicates=STUDY.replicates(COMPARED),
             synthetic=[is_synthetic(t) for t in COMPARED],
         ),
         code=script_code("condition_comparison"),

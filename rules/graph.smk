@@ -11,7 +11,7 @@ rule cluster:
     benchmark:
         results_path("benchmarks/{trial}/cluster.tsv")
     params:
-        options={**config["filter"], **config["cluster"]},
+        options={**STUDY.config["filter"], **STUDY.config["cluster"]},
         trial="{trial}",
         code=script_code("cluster"),
     script:
@@ -27,7 +27,7 @@ rule build_graph:
     log:
         results_path("logs/{trial}/graph.log"),
     params:
-        options=config["graph"],
+        options=STUDY.config["graph"],
         trial="{trial}",
         code=script_code("build_graph"),
     script:
@@ -46,10 +46,10 @@ rule suggest_curation:
     params:
         options={
             key: value
-            for key, value in config["auto_curation"].items()
+            for key, value in STUDY.config["auto_curation"].items()
             if key != "apply"
         },
-        min_opacity=config["filter"]["min_opacity"],
+        min_opacity=STUDY.config["filter"]["min_opacity"],
         trial="{trial}",
         code=script_code("suggest_curation"),
     script:
@@ -83,7 +83,7 @@ rule track:
     benchmark:
         results_path("benchmarks/{trial}/track.tsv")
     params:
-        options=config["coherence"],
+        options=STUDY.config["coherence"],
         trial="{trial}",
         code=script_code("track"),
     script:

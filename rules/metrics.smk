@@ -17,7 +17,7 @@ rule metrics:
     log:
         results_path("logs/{trial}/metrics.log"),
     params:
-        options={**config["stress"], **config["metrics"]},
+        options={**STUDY.config["stress"], **STUDY.config["metrics"]},
         trial="{trial}",
         code=script_code("metrics"),
     script:
@@ -36,7 +36,7 @@ rule export_paraview:
     log:
         results_path("logs/{trial}/export_paraview.log"),
     params:
-        variant=config["metrics"]["primary_variant"],
+        variant=STUDY.config["metrics"]["primary_variant"],
         trial="{trial}",
         code=script_code("export_paraview"),
     script:
@@ -47,15 +47,13 @@ rule export_paraview:
 rule paraview:
     default_target: False
     input:
-        expand(results_path("trials/{trial}/paraview"), trial=ANALYSED.index),
-        expand(results_path("trials/{trial}/clusters_t0.ply"), trial=ANALYSED.index),
+        expand(results_path("trials/{trial}/paraview"), trial=ANALYSED),
+        expand(results_path("trials/{trial}/clusters_t0.ply"), trial=ANALYSED),
 
 
 rule study_summary:
     input:
-        summaries=expand(
-            results_path("trials/{trial}/summary.csv"), trial=ANALYSED.index
-        ),
+        summaries=expand(results_path("trials/{trial}/summary.csv"), trial=ANALYSED),
     output:
         summary=report(
             results_path("study_summary.csv"),
@@ -65,8 +63,8 @@ rule study_summary:
     log:
         results_path("logs/study_summary.log"),
     params:
-        trials=list(ANALYSED.index),
-        conditions=list(ANALYSED["condition"]),
+        trials=ANALYSED,
+        conditions=[STUDY.condition(t) for t in ANALYSED],
         code=script_code("study_summary"),
     script:
         "../workflow/scripts/study_summary.py"

@@ -10,12 +10,8 @@ rule reconstruct:
         trajectories=results_path("trials/{trial}/trajectories.h5"),
         log_csv=results_path("trials/{trial}/reconstruction/training_log.csv"),
         psnr_csv=results_path("trials/{trial}/reconstruction/psnr.csv"),
-        preview_png=report(
-            results_path("trials/{trial}/reconstruction/preview.png"),
-            caption="../workflow/report/reconstruction_preview.rst",
-            category="Reconstruction",
-            subcategory="{trial}",
-        ),
+        # What the preview figure shows (drawn by reconstruction_preview below).
+        preview=results_path("trials/{trial}/reconstruction/preview.h5"),
     log:
         results_path("logs/{trial}/reconstruct.log"),
     wildcard_constraints:
@@ -36,9 +32,32 @@ rule reconstruct:
         "../workflow/scripts/reconstruct.py"
 
 
+# The figure is drawn from preview.h5 in a job of its own, so that editing it reruns no
+# reconstruction.
+rule reconstruction_preview:
+    input:
+        preview=results_path("trials/{trial}/reconstruction/preview.h5"),
+    output:
+        preview_png=report(
+            results_path("trials/{trial}/reconstruction/preview.png"),
+            caption="../workflow/report/reconstruction_preview.rst",
+            category="Reconstruction",
+            subcategory="{trial}",
+        ),
+    log:
+        results_path("logs/{trial}/reconstruction_preview.log"),
+    wildcard_constraints:
+        trial=names_regex(RECONSTRUCTED),
+    params:
+        trial="{trial}",
+        code=script_code("reconstruction_preview"),
+    script:
+        "../workflow/scripts/reconstruction_preview.py"
+
+
 rule import_trajectories:
     input:
-        source=trial_field("source"),
+        source=import_source,
     output:
         trajectories=results_path("trials/{trial}/trajectories.h5"),
     log:
@@ -46,11 +65,7 @@ rule import_trajectories:
     wildcard_constraints:
         trial=names_regex(IMPORTED),
     params:
-        options=lambda wildcards: dict(
-            source_format=TRIALS.loc[wildcards.trial, "source_format"],
-            mm_per_unit=float(TRIALS.loc[wildcards.trial, "mm_per_unit"]),
-            fps=optional_number(TRIALS.loc[wildcards.trial, "fps"]),
-        ),
+        options=import_options,
         trial="{trial}",
         code=script_code("import_trajectories"),
     script:
@@ -67,7 +82,7 @@ rule oracle_trajectories:
     wildcard_constraints:
         trial=names_regex(ORACLE),
     params:
-        options=config["oracle"],
+        options=STUDY.config["oracle"],
         trial="{trial}",
         code=script_code("oracle_trajectories"),
     script:

@@ -8,12 +8,6 @@ rule segment:
     output:
         masks=results_path("trials/{trial}/masks.h5"),
         coverage_csv=results_path("trials/{trial}/mask_coverage.csv"),
-        coverage=report(
-            results_path("trials/{trial}/mask_coverage.png"),
-            caption="../workflow/report/mask_coverage.rst",
-            category="Segmentation",
-            subcategory="{trial}",
-        ),
     log:
         results_path("logs/{trial}/segment.log"),
     benchmark:
@@ -26,6 +20,29 @@ rule segment:
         code=script_code("segment"),
     script:
         "../workflow/scripts/segment.py"
+
+
+# The figure is drawn from masks.h5 in a job of its own, so that editing it reruns no
+# segmentation.
+rule mask_coverage_figure:
+    input:
+        masks=results_path("trials/{trial}/masks.h5"),
+    output:
+        coverage=report(
+            results_path("trials/{trial}/mask_coverage.png"),
+            caption="../workflow/report/mask_coverage.rst",
+            category="Segmentation",
+            subcategory="{trial}",
+        ),
+    log:
+        results_path("logs/{trial}/mask_coverage_figure.log"),
+    wildcard_constraints:
+        trial=names_regex(FRONT),
+    params:
+        trial="{trial}",
+        code=script_code("mask_coverage_figure"),
+    script:
+        "../workflow/scripts/mask_coverage_figure.py"
 
 
 rule prepare_views:

@@ -13,7 +13,7 @@ rule example_tube:
         options=lambda wildcards: dict(
             condition=wildcards.condition,
             magnitude_mm=float(wildcards.magnitude),
-            **config["example"],
+            **STUDY.config["example"],
         ),
         code=script_code("example_tube"),
     script:
@@ -26,18 +26,6 @@ rule synthesize:
         rois=results_path("synthetic/{trial}/rois.yaml"),
         recording=directory(results_path("synthetic/{trial}/recording")),
         calibration=directory(results_path("synthetic/{trial}/calibration")),
-        views=report(
-            results_path("synthetic/{trial}/preview_views.png"),
-            caption="../workflow/report/synthetic_views.rst",
-            category="Synthetic phantom",
-            subcategory="{trial}",
-        ),
-        deformation=report(
-            results_path("synthetic/{trial}/preview_deformation.png"),
-            caption="../workflow/report/synthetic_deformation.rst",
-            category="Synthetic phantom",
-            subcategory="{trial}",
-        ),
     log:
         results_path("logs/{trial}/synthesize.log"),
     wildcard_constraints:
@@ -52,3 +40,34 @@ rule synthesize:
         code=script_code("synthesize"),
     script:
         "../workflow/scripts/synthesize.py"
+
+
+# The previews are drawn in a job of their own, so that editing a figure reruns no
+# synthesis (the generator's code digest covers no plotting module).
+rule synthetic_previews:
+    input:
+        gt=results_path("synthetic/{trial}/gt.h5"),
+        rois=results_path("synthetic/{trial}/rois.yaml"),
+        recording=results_path("synthetic/{trial}/recording"),
+    output:
+        views=report(
+            results_path("synthetic/{trial}/preview_views.png"),
+            caption="../workflow/report/synthetic_views.rst",
+            category="Synthetic phantom",
+            subcategory="{trial}",
+        ),
+        deformation=report(
+            results_path("synthetic/{trial}/preview_deformation.png"),
+            caption="../workflow/report/synthetic_deformation.rst",
+            category="Synthetic phantom",
+            subcategory="{trial}",
+        ),
+    log:
+        results_path("logs/{trial}/synthetic_previews.log"),
+    wildcard_constraints:
+        trial=names_regex(SYNTHETIC),
+    params:
+        trial="{trial}",
+        code=script_code("synthetic_previews"),
+    script:
+        "../workflow/scripts/synthetic_previews.py"

@@ -18,7 +18,7 @@ rule validate_trial:
         options=lambda wildcards: dict(
             trial=wildcards.trial,
             source=validation_source(wildcards),
-            **config["stress"],
+            **STUDY.config["stress"],
         ),
         trial="{trial}",
         code=script_code("validate_trial"),
@@ -46,9 +46,7 @@ rule validate_curation:
 
 rule auto_curation_table:
     input:
-        tables=expand(
-            results_path("validation/{trial}_curation.csv"), trial=VALIDATED.index
-        ),
+        tables=expand(results_path("validation/{trial}_curation.csv"), trial=VALIDATED),
     output:
         table=report(
             results_path("tables/auto_curation.csv"),
@@ -65,8 +63,8 @@ rule auto_curation_table:
 
 rule validation_tables:
     input:
-        rows=expand(results_path("validation/{trial}.csv"), trial=VALIDATED.index),
-        rois=expand(results_path("validation/{trial}_rois.csv"), trial=VALIDATED.index),
+        rows=expand(results_path("validation/{trial}.csv"), trial=VALIDATED),
+        rois=expand(results_path("validation/{trial}_rois.csv"), trial=VALIDATED),
     output:
         **{
             f"{stem}_{ext}": report(
@@ -80,7 +78,7 @@ rule validation_tables:
     log:
         results_path("logs/validation_tables.log"),
     params:
-        options=config["validation"],
+        options=STUDY.config["validation"],
         code=script_code("validation_tables"),
     script:
         "../workflow/scripts/validation_tables.py"

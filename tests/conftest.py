@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-WORKFLOW_PARTS = ("Snakefile", "rules", "workflow", "config", "profiles", "resources", "envs")
+WORKFLOW_PARTS = ("Snakefile", "rules", "workflow", "config", "profiles", "resources")
 
 
 @pytest.fixture(scope="session")

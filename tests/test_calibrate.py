@@ -25,6 +25,7 @@ from vessel4d.calibrate import (
     resolve_order,
     rms_per_camera,
 )
+from vessel4d.calibrate.report import calibration_figures
 from vessel4d.calibrate.solve import Calibration
 from vessel4d.errors import InputError
 from vessel4d.io import read_artifact
@@ -419,10 +420,12 @@ def test_calibrate_session_writes_artifact_report_and_is_deterministic(
         calibration_folder, paper_full, tmp_path):
     rig, _, truth = paper_full
     folder, paths = calibration_folder
-    kw = dict(marker="blue", corners_figure=tmp_path / "corners.png",
-              rig_figure=tmp_path / "rig.png", report_csv=tmp_path / "report.csv",
-              progress=False)
+    kw = dict(marker="blue", report_csv=tmp_path / "report.csv", progress=False)
     out = calibrate_session(paths, tmp_path / "a" / "calibration.h5", **kw)
+    # The stage plots nothing: the figures are drawn from its artifact.
+    assert [p.name for p in (tmp_path / "a").iterdir()] == ["calibration.h5"]
+    calibration_figures(out, paths, corners_figure=tmp_path / "corners.png",
+                        rig_figure=tmp_path / "rig.png")
     art = read_artifact(out, "calibration")
     assert list(art["camera_names"]) == list(rig.names)
     assert list(art["corner_order"]) == [truth[n] for n in rig.names]
@@ -451,6 +454,99 @@ def test_calibrate_session_writes_artifact_report_and_is_deterministic(
     again = calibrate_folder(folder, tmp_path / "b" / "calibration.h5", marker="blue",
                              progress=False)
     assert again.read_bytes() == out.read_bytes()
+
+
+def _with_rival_dot(rig, c, image, radius_mm=1.0):
+    """``image`` with a small blue dot beside the outer corner opposite the mark."""
+    image = image.copy()
+    centre = np.array([[34.975, 27.23125, 0.0]])
+    uv = cameras.project(rig, c, centre)[0][0]
+    radius = np.linalg.norm(cameras.project(rig, c, centre + [radius_mm, 0, 0])[0][0] - uv)
+    yy, xx = np.mgrid[:image.shape[0], :image.shape[1]]
+    image[(xx - uv[0]) ** 2 + (yy - uv[1]) ** 2 <= radius ** 2] = (38, 89, 255)
+    return image
+
+
+def _figures_as_drawn_in_memory(result, images, corners, rig_png):
+    """The two figures drawn straight from a SessionCalibration's objects (how the stage
+    drew them before its figures moved to a job of their own)."""
+    from vessel4d.calibrate.report import CORNERS_TITLE, RIG_TITLE, plot_corners, plot_rig
+
+    flagged = sorted({n for p in result.problems for n in p.cameras})
+    labels = [f"{r:.3f} px, {d[0]}\n{o.order} ({o.source})"
+              for r, o, d in zip(result.rms_px, result.orders, result.view_detectors)]
+    plot_corners(images, result.names, np.stack([p[0] for p in result.image_points]),
+                 result.reprojected(), corners, markers=[o.marker for o in result.orders],
+                 labels=labels, flagged=flagged, title=CORNERS_TITLE)
+    half = result.board.half_extent_mm()
+    outline = np.array([[-half[0], -half[1], 0], [half[0], -half[1], 0],
+                        [half[0], half[1], 0], [-half[0], half[1], 0]])
+    cal = result.calibration
+    plot_rig(cal.K, cal.R_cam_world, cal.t_cam_world, result.image_size, result.names,
+             result.board.object_points(), rig_png, board_outline=outline, flagged=flagged,
+             title=RIG_TITLE)
+
+
+def test_figures_drawn_from_the_artifact_are_those_of_the_calibration(paper_full, tmp_path):
+    """calibration.h5 (format 1.2) holds everything the figures show: drawn from it and
+    the stills, they are byte for byte the figures of the in-memory calibration, with a
+    rival blob beside another corner and a camera flagged by the plausibility checks."""
+    import h5py
+
+    from vessel4d.calibrate.report import session_figures
+
+    rig, views, truth = paper_full
+    images = {n: views[n][0] for n in rig.names}
+    images["cam1"] = _with_rival_dot(rig, 0, images["cam1"])
+    mirrored = {"identity": "flip_lr", "rot180": "flip_ud", "flip_lr": "identity",
+                "flip_ud": "rot180"}
+    options = dict(order_overrides={"cam3": mirrored[truth["cam3"]]}, accept_implausible=True)
+    folder = tmp_path / "stills"
+    folder.mkdir()
+    for name, image in images.items():
+        iio.imwrite(folder / f"{name}.png", image)
+    out = calibrate_folder(folder, tmp_path / "calibration.h5", marker="blue", progress=False,
+                           **options)
+    art = read_artifact(out, "calibration")
+    assert art.version == "1.2.0"
+    rivals = ~art["marker/outline_chosen"]
+    assert art["marker/outline_camera"][rivals].tolist() == [0]
+    assert sorted(set(art["marker/outline_camera"][~rivals].tolist())) == list(range(9))
+    assert art["marker/outline_points"].sum() == len(art["marker/outline_uv"])
+    calibration_figures(out, folder, corners_figure=tmp_path / "corners.png",
+                        rig_figure=tmp_path / "rig.png")
+
+    result = calibrate_views({n: [im] for n, im in images.items()},
+                             board=Board(marker="blue"), progress=False, **options)
+    assert [tuple(p.cameras) for p in result.problems] == [("cam3",)]
+    assert len(result.orders[0].marker.ignored) == 1
+    reference = [images[n] for n in result.names]
+    _figures_as_drawn_in_memory(result, reference, tmp_path / "corners_direct.png",
+                                tmp_path / "rig_direct.png")
+    session_figures(result, reference, corners_figure=tmp_path / "corners_session.png",
+                    rig_figure=tmp_path / "rig_session.png")
+    for name in ("corners", "rig"):
+        drawn = (tmp_path / f"{name}.png").read_bytes()
+        assert drawn == (tmp_path / f"{name}_direct.png").read_bytes(), name
+        assert drawn == (tmp_path / f"{name}_session.png").read_bytes(), name
+
+    # A 1.1 file (no outlines) still draws: the mark's centroid and corner only.
+    old = tmp_path / "old.h5"
+    old.write_bytes(out.read_bytes())
+    with h5py.File(old, "a") as fh:
+        for name in ("outline_uv", "outline_camera", "outline_points", "outline_chosen"):
+            del fh[f"marker/{name}"]
+        fh.attrs["format-version"] = "1.1.0"
+    calibration_figures(old, folder, corners_figure=tmp_path / "corners_old.png")
+    assert (tmp_path / "corners_old.png").read_bytes() != (tmp_path / "corners.png").read_bytes()
+    # The figures need the stills the calibration was solved from.
+    swapped = {n: folder / f"{n}.png" for n in rig.names}
+    swapped["cam2"] = folder / "cam4.png"
+    with pytest.raises(InputError, match=r"cam4\.png.*camera cam2"):
+        calibration_figures(out, swapped, rig_figure=tmp_path / "x.png")
+    with pytest.raises(InputError, match=r"cam9"):
+        calibration_figures(out, {n: swapped[n] for n in rig.names[:8]},
+                            rig_figure=tmp_path / "x.png")
 
 
 def test_session_input_errors(calibration_folder, tmp_path):

@@ -192,11 +192,14 @@ def test_marker_search_ignores_blobs_on_the_board_and_far_away(views):
     assert "compete" in tied.message and len(tied.ignored) == 1
 
 
-def test_the_session_folder_calibrates_with_defaults_and_reports(tmp_path):
+def test_the_session_folder_calibrates_with_defaults_and_reports(tmp_path, result, views):
     out = tmp_path / "calibration.h5"
-    calibrate_folder(FOLDER, out, marker="blue", corners_figure=tmp_path / "corners.png",
-                     rig_figure=tmp_path / "rig.png", report_csv=tmp_path / "cameras.csv",
+    from vessel4d.calibrate.report import calibration_figures
+
+    calibrate_folder(FOLDER, out, marker="blue", report_csv=tmp_path / "cameras.csv",
                      progress=False)
+    calibration_figures(out, FOLDER, corners_figure=tmp_path / "corners.png",
+                        rig_figure=tmp_path / "rig.png")
     cal = read_artifact(out, "calibration")
     assert [s.decode() if isinstance(s, bytes) else s for s in cal["detector"]] == \
         ["classic"] * 3
@@ -209,6 +212,14 @@ def test_the_session_folder_calibrates_with_defaults_and_reports(tmp_path):
     assert all(float(r["rms_px"]) < 1.1 for r in rows)
     for png in ("corners.png", "rig.png"):
         assert (tmp_path / png).stat().st_size > 50_000
+    # Drawn from calibration.h5 and the photographs: the figures of the calibration.
+    from vessel4d.calibrate.report import session_figures
+
+    session_figures(result, [views[n] for n in result.names],
+                    corners_figure=tmp_path / "memory" / "corners.png",
+                    rig_figure=tmp_path / "memory" / "rig.png")
+    for png in ("corners.png", "rig.png"):
+        assert (tmp_path / png).read_bytes() == (tmp_path / "memory" / png).read_bytes()
 
 
 # ----------------------------------------------------------- the documented numbers
@@ -227,7 +238,7 @@ def _pair_ratios(centres: np.ndarray) -> np.ndarray:
 
 def _documented_block(result, views) -> str:
     from vessel4d.calibrate import camera_rows
-    from vessel4d.calibrate.report import cameras_markdown
+    from vessel4d.calibrate.table import cameras_markdown
 
     K = result.calibration.K[0]
     ratios = _pair_ratios(result.calibration.centers())
@@ -253,13 +264,13 @@ def test_the_documented_real_rig_is_what_the_calibration_gives(result, views, tm
     import os
     import shutil
 
-    from vessel4d.calibrate import write_report
+    from vessel4d.calibrate.report import session_figures
 
     block = _documented_block(result, views)
     text = DOC.read_text(encoding="utf-8")
     start, stop = text.index(BEGIN) + len(BEGIN), text.index(END)
     figure = tmp_path / "corners.png"
-    write_report(result, [views[n] for n in result.names], corners_figure=figure)
+    session_figures(result, [views[n] for n in result.names], corners_figure=figure)
     if os.environ.get("VESSEL4D_UPDATE_DOCS"):
         DOC.write_text(text[:start] + block + text[stop:], encoding="utf-8")
         shutil.copy(figure, DOC.parent / "images" / "real_calibration_corners.png")

@@ -33,6 +33,16 @@ def test_example_import_analyze_inspect(tmp_path):
     assert abs(summary.loc["A", "max_median_displacement_mm"] - 10.0) < 0.05
     shown = _cli("inspect", str(tmp_path / "trial" / "metrics.h5")).stdout
     assert "metrics 1.0.0" in shown and "scf/edge_stress_mpa" in shown and "[MPa]" in shown
+    # Every analysis setting is a flag (from the settings dataclasses), recorded in the
+    # artifacts like the workflow's config values.
+    assert read_artifact(tmp_path / "trial" / "tracks.h5", "tracks").params["alpha"] == 0.1
+    _cli("analyze", str(traj), "--rois", str(rois), "--out", str(tmp_path / "tuned"),
+         "--alpha", "0.3", "--no-robust", "--gamma", "0.5", "--youngs-modulus-mpa", "2.3")
+    tracks = read_artifact(tmp_path / "tuned" / "tracks.h5", "tracks").params
+    assert tracks["alpha"] == 0.3 and tracks["robust"] is False
+    assert read_artifact(tmp_path / "tuned" / "graph.h5", "graph").params["gamma"] == 0.5
+    metrics = read_artifact(tmp_path / "tuned" / "metrics.h5", "metrics").params
+    assert metrics["youngs_modulus_mpa"] == 2.3
 
 
 def test_bad_input_is_one_message_and_exit_1(tmp_path):
@@ -53,6 +63,8 @@ def test_synthesize_writes_a_trial(tmp_path):
     assert gt.attrs["condition"] == "bench-cervical" and gt.attrs["magnitude_mm"] == 4.0
     assert gt.attrs["variant"] == "benchtop"
     assert (out / "recording" / "composite.mkv").is_file()
+    for name in ("preview_views.png", "preview_deformation.png"):
+        assert (out / name).is_file()
 
 
 def test_front_commands_from_renders_to_views(tmp_path):
@@ -78,6 +90,7 @@ def test_front_commands_from_renders_to_views(tmp_path):
     masks = tmp_path / "masks.h5"
     _cli("segment", str(frames), "--out", str(masks))
     assert (tmp_path / "masks_coverage.csv").is_file()
+    assert (tmp_path / "masks_coverage.png").is_file()
     views = tmp_path / "views.h5"
     # --size-px is in calibration pixels: 600 of the 680 px stills = 1200 of 1360 px.
     _cli("views", str(frames), str(masks), str(calib), "--size-px", "600", "--resize-px", "120",
@@ -98,7 +111,8 @@ def test_front_commands_from_renders_to_views(tmp_path):
         "deformation": {"resolution": [8, 8, 8, 3]}}), "--report-dir", str(tmp_path / "rec"),
         "--out", str(traj))
     assert read_artifact(traj, "trajectories")["positions"].shape[0] == 3
-    assert (tmp_path / "rec" / "psnr.csv").is_file()
+    for name in ("psnr.csv", "training_log.csv", "preview.h5", "preview.png"):
+        assert (tmp_path / "rec" / name).is_file(), name
     bad = _cli("calibrate", "--images", "cam1", "--out", str(tmp_path / "x.h5"), check=False)
     assert bad.returncode != 0 and "NAME=VALUE" in bad.stderr
 
@@ -106,9 +120,16 @@ def test_front_commands_from_renders_to_views(tmp_path):
 def test_export_vtk_of_a_trial_in_a_workflow_checkout(tmp_path):
     from vessel4d import stages
 
+    import shutil
+
+    from conftest import REPO
+
     root = tmp_path / "study"
     (root / "config").mkdir(parents=True)
-    (root / "config" / "config.yaml").write_text("trials: config/t.tsv\n")
+    for name in ("config.yaml", "sessions.tsv"):
+        shutil.copy(REPO / "config" / name, root / "config" / name)
+    config = root / "config" / "config.yaml"
+    config.write_text(config.read_text().replace("config/trials.tsv", "config/t.tsv"))
     (root / "config" / "t.tsv").write_text(
         "trial\tcondition\tsource\tsource_format\tmm_per_unit\tfps\trois\tcuration\n"
         "tube\tbulk\ttube.npy\tnpy-xyzrgb\t1.0\t10\trois.yaml\t\n")

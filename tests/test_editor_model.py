@@ -7,6 +7,7 @@ browser side is tests/test_editor_browser.py.
 from __future__ import annotations
 
 import itertools
+import shutil
 import subprocess
 import sys
 
@@ -14,6 +15,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from conftest import REPO
 from vessel4d.editor import CurationModel, EditError, RoiModel
 from vessel4d.editor.dryrun import _job_table, dry_run
 from vessel4d.editor.picking import (in_rectangle, pick_edge, pick_sphere, pick_vertex, project,
@@ -549,15 +551,31 @@ def test_dry_run_outside_a_workflow_is_a_message_not_an_error(tmp_path):
     assert not result.ok and "could not run" in result.text
 
 
+def test_dry_run_without_snakemake_says_so_and_runs_nothing(tmp_path, monkeypatch):
+    import importlib.util
+
+    import vessel4d.editor.dryrun as dryrun
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "snakemake" else real(name, *a))
+    monkeypatch.setattr(dryrun.subprocess, "run", lambda *a, **k: pytest.fail("ran snakemake"))
+    result = dry_run(tmp_path, "config/config.yaml")
+    assert not result.ok and "Snakemake is not installed" in result.text
+
+
 # ----------------------------------------------------------------------- CLI
 
 
 def test_cli_editor_without_graph_says_run_snakemake_first(tmp_path):
     (tmp_path / "config").mkdir()
-    (tmp_path / "config" / "config.yaml").write_text("trials: config/t.tsv\n")
+    for name in ("config.yaml", "sessions.tsv"):
+        shutil.copy(REPO / "config" / name, tmp_path / "config" / name)
+    config = tmp_path / "config" / "config.yaml"
+    config.write_text(config.read_text().replace("config/trials.tsv", "config/t.tsv"))
     (tmp_path / "config" / "t.tsv").write_text(
-        "trial\tcondition\tsource\tsource_format\trois\tcuration\n"
-        "tube_pull\tpull\tx.npy\tnpy-xyzrgb\t\t\n")
+        "trial\tcondition\tsource\tsource_format\tmm_per_unit\tfps\trois\tcuration\n"
+        "tube_pull\tpull\tx.npy\tnpy-xyzrgb\t1.0\t20\t\t\n")
     for command in ("curate", "rois"):
         result = subprocess.run([sys.executable, "-m", "vessel4d.cli", command, "tube_pull",
                                  "--workdir", str(tmp_path), "--port", "0"],

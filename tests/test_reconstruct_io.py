@@ -14,7 +14,7 @@ from scipy.spatial import cKDTree
 
 from vessel4d.errors import InputError
 from vessel4d.io import read_artifact, sha256_path, write_artifact
-from vessel4d.reconstruct import diagnostics, init, interop
+from vessel4d.reconstruct import diagnostics, init, interop, preview
 from vessel4d.synthetic import cameras, phantom, render
 
 # ----------------------------------------------------------------------------- fixtures
@@ -438,15 +438,15 @@ def test_psnr_table_and_preview_grid(tmp_path):
     row = table[(table.view == 1) & (table.frame == 2)].iloc[0]
     assert row.view_name == "cam2"
     assert row.psnr_db == pytest.approx(diagnostics.psnr(renders[1, 2], targets[1, 2], masks[1, 2]))
-    a = diagnostics.preview_grid(renders, targets, ["cam1", "cam2"], tmp_path / "a.png", frame=1,
-                                 title="preview")
-    b = diagnostics.preview_grid(renders, targets, ["cam1", "cam2"], tmp_path / "b.png", frame=1,
-                                 title="preview")
+    a = preview.preview_grid(renders, targets, ["cam1", "cam2"], tmp_path / "a.png", frame=1,
+                             title="preview")
+    b = preview.preview_grid(renders, targets, ["cam1", "cam2"], tmp_path / "b.png", frame=1,
+                             title="preview")
     assert a.read_bytes() == b.read_bytes()
     png = cv2.imread(str(a))
     assert png is not None and png.shape[0] > png.shape[1] * 0.5
     with pytest.raises(InputError, match="frame 5"):
-        diagnostics.preview_grid(renders, targets, ["cam1", "cam2"], tmp_path / "c.png", frame=5)
+        preview.preview_grid(renders, targets, ["cam1", "cam2"], tmp_path / "c.png", frame=5)
 
 
 def test_trajectories_data_round_trip(tmp_path):

@@ -21,7 +21,7 @@ torch = pytest.importorskip("torch")
 
 from vessel4d.errors import InputError  # noqa: E402
 from vessel4d.reconstruct import raster_gsplat  # noqa: E402
-from vessel4d.reconstruct.raster import RasterCamera, rasterize  # noqa: E402
+from vessel4d.reconstruct.raster import RasterCamera, RasterSettings, rasterize  # noqa: E402
 from vessel4d.reconstruct.raster_torch import rasterize_torch  # noqa: E402
 
 ALPHA_MIN, ALPHA_MAX, T_MIN, EPS2D, NEAR = 1 / 255, 0.99, 1e-4, 0.3, 1.0
@@ -225,7 +225,8 @@ def test_row_bands_with_checkpointing_equal_single_pass(random_case, monkeypatch
     real = raster_torch.checkpoint
     monkeypatch.setattr(raster_torch, "checkpoint",
                         lambda *a, **k: checkpointed.append(1) or real(*a, **k))
-    banded = rasterize_torch(*_args(scene), cam, background=(0.1, 0.2, 0.3), max_pairs=300)
+    banded = rasterize_torch(*_args(scene), cam, RasterSettings(background=(0.1, 0.2, 0.3)),
+                             max_pairs=300)
     assert len(checkpointed) >= 3                   # several bands, each checkpointed
     for name in ("image", "alpha", "depth"):
         np.testing.assert_allclose(getattr(banded, name).detach(), getattr(out, name).detach(), atol=1e-12)

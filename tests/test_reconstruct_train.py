@@ -260,7 +260,7 @@ def test_reconstruct_stage_writes_trajectories_and_diagnostics(problem, tmp_path
         "threads": 1, "checkpoint_every": 4, "deformation": {"resolution": (8, 8, 8, 3)}},
         checkpoint_dir=ckpt, keep_checkpoint=False,
         log_csv=tmp_path / "log.csv", psnr_csv=tmp_path / "psnr.csv",
-        preview_png=tmp_path / "preview.png", progress=False)
+        preview=tmp_path / "preview.h5", progress=False)
     assert list(ckpt.iterdir()) == []           # the finished run leaves no checkpoint
     traj = read_artifact(out, "trajectories")
     assert traj.attrs["source_format"] == "vessel4d-4dgs"
@@ -272,7 +272,30 @@ def test_reconstruct_stage_writes_trajectories_and_diagnostics(problem, tmp_path
     psnr = pd.read_csv(tmp_path / "psnr.csv")
     assert len(psnr) == 3 * N_FRAMES and np.isfinite(psnr["psnr_db"]).all()
     assert len(pd.read_csv(tmp_path / "log.csv")) == 12
+    # The stage plots nothing: it writes what the preview shows, at the last frame.
+    assert not list(tmp_path.glob("*.png"))
+    from vessel4d.reconstruct.diagnostics import psnr as psnr_of
+    from vessel4d.reconstruct.preview import preview_grid, reconstruction_preview
+
+    shown = read_artifact(tmp_path / "preview.h5", "reconstruction-preview")
+    trained = load_training_views(read_artifact(views, "views"), image_px=None,
+                                  frames=np.arange(N_FRAMES))
+    assert shown["render"].shape == shown["target"].shape == (3, SIZE, SIZE, 3)
+    assert list(shown["view_names"]) == trained.names
+    assert shown.attrs == {"frame": N_FRAMES - 1, "preset": "paper"}
+    np.testing.assert_array_equal(shown["target"], trained.images[:, -1])
+    np.testing.assert_array_equal(shown["mask"], trained.masks[:, -1])
+    last = psnr[psnr["frame"] == N_FRAMES - 1].set_index("view")["psnr_db"]
+    for v in range(3):
+        assert psnr_of(shown["render"][v], shown["target"][v], shown["mask"][v]) == \
+            pytest.approx(last[v], abs=1e-4)
+    reconstruction_preview(tmp_path / "preview.h5", tmp_path / "preview.png")
     assert (tmp_path / "preview.png").stat().st_size > 1000
+    # ... the grid of the stored arrays, with the masked PSNR in the row labels.
+    preview_grid(shown["render"][:, None], shown["target"][:, None], trained.names,
+                 tmp_path / "direct.png", masks=shown["mask"][:, None],
+                 title="Reconstruction (paper): target | render | error, last frame")
+    assert (tmp_path / "preview.png").read_bytes() == (tmp_path / "direct.png").read_bytes()
 
 
 def test_reconstruct_stage_adds_the_rigid_pre_registration(problem, tmp_path):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import sys
@@ -25,11 +26,64 @@ def test_readme_has_the_two_commands_and_ci_runs_the_test_one():
     assert tests in (REPO / ".ci" / "run").read_text()
 
 
+CORE_PACKAGES = ("graph", "validation")
+CORE_MODULES = ("metrics", "geometry")
+
+
+def _core_modules():
+    names = [f"vessel4d.{m}" for m in CORE_MODULES]
+    for package in CORE_PACKAGES:
+        names += [f"vessel4d.{package}.{p.stem}" for p in
+                  sorted((REPO / "src" / "vessel4d" / package).glob("*.py"))
+                  if p.stem != "__init__"]
+    return names
+
+
 def test_analysis_core_imports_neither_torch_nor_files_libraries():
-    code = ("import sys, vessel4d.graph, vessel4d.metrics\n"
-            "bad = [m for m in ('torch', 'cv2', 'h5py', 'snakemake') if m in sys.modules]\n"
+    """The math core (graph, metrics, validation) works on arrays: importing every module
+    of it loads no torch, no file-format library and no Snakemake, and no module of it
+    opens a file."""
+    names = _core_modules()
+    assert len(names) >= 12
+    code = (f"import importlib, sys\nfor n in {names!r}: importlib.import_module(n)\n"
+            "bad = [m for m in ('torch', 'cv2', 'h5py', 'snakemake', 'yaml', 'imageio') "
+            "if m in sys.modules]\n"
             "assert not bad, bad\n")
     subprocess.run([sys.executable, "-c", code], check=True)
+    for name in names:
+        path = REPO / "src" / Path(*name.split(".")).with_suffix(".py")
+        text = path.read_text()
+        assert not re.search(r"\bopen\(|np\.(load|save)\w*\(|read_csv|to_csv|\.write_text",
+                             text), path
+
+
+def test_analysis_runs_without_torch_and_snakemake(tmp_path, tube_npy):
+    """The core install (no `workflow`, no `reconstruct` extra): import -> analyze with the
+    CLI while importing torch or snakemake fails."""
+    blocker = tmp_path / "block" / "sitecustomize.py"
+    blocker.parent.mkdir()
+    blocker.write_text(
+        "import importlib.abc, sys\n"
+        "class Block(importlib.abc.MetaPathFinder):\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name.split('.')[0] in ('torch', 'snakemake'):\n"
+        "            raise ImportError(f'{name} is blocked (core install)')\n"
+        "sys.meta_path.insert(0, Block())\n")
+    env = {**os.environ, "PYTHONPATH": str(blocker.parent)}
+    run = lambda *args: subprocess.run([sys.executable, "-m", "vessel4d.cli", *args],  # noqa: E731
+                                       capture_output=True, text=True, env=env, timeout=300)
+    probe = subprocess.run([sys.executable, "-c", "import torch"], env=env,
+                           capture_output=True, text=True)
+    assert "blocked" in probe.stderr
+    traj = tmp_path / "trajectories.h5"
+    done = run("import", str(tube_npy), "--format", "npy-xyzrgb", "--fps", "20", "--out",
+               str(traj))
+    assert done.returncode == 0, done.stderr[-2000:]
+    done = run("analyze", str(traj), "--rois", str(REPO / "resources" / "rois" / "tube.yaml"),
+               "--out", str(tmp_path / "trial"))
+    assert done.returncode == 0, done.stderr[-2000:]
+    summary = (tmp_path / "trial" / "summary.csv").read_text()
+    assert "whole_vessel" in summary
 
 
 def test_package_never_imports_snakemake_or_unpickles():
@@ -49,3 +103,12 @@ def test_profile_raises_checksum_limit():
 
 def test_constraints_pin_cpu_torch():
     assert "torch==2.13.0" in (REPO / "constraints.txt").read_text().split()
+
+
+def test_csv_tables_are_written_through_io_only():
+    """Every CSV goes through vessel4d.io.tables (atomic, LF, fixed float format)."""
+    for path in (REPO / "src" / "vessel4d").rglob("*.py"):
+        if "io" in path.relative_to(REPO / "src" / "vessel4d").parts[:1]:
+            continue
+        text = path.read_text()
+        assert not re.search(r"\.to_csv\(|csv\.writer\(|csv\.DictWriter\(", text), path

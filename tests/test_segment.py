@@ -14,6 +14,7 @@ from vessel4d.errors import InputError
 from vessel4d.io import read_artifact
 from vessel4d.segment import (UV_BENCHTOP, ThresholdParams, flag_flicker, segment_frames,
                               threshold_mask)
+from vessel4d.segment.report import coverage_figure, plot_coverage
 
 
 @pytest.fixture(scope="session")
@@ -119,7 +120,10 @@ def test_report_csv_figure_and_planted_flicker(clean, tmp_path):
     images[1, 2] = 0                                          # view 1 loses its vessel
     frames = write_frames(tmp_path / "frames.h5", images, gt["names"][:2], np.arange(3) / 20.0)
     out = segment_frames(frames, tmp_path / "masks.h5", report_csv=tmp_path / "cov.csv",
-                         report_figure=tmp_path / "cov.png", progress=False)
+                         progress=False)
+    # The stage plots nothing; the figure is drawn from masks.h5.
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cov.csv", "frames.h5", "masks.h5"]
+    coverage_figure(out, tmp_path / "cov.png")
     art = read_artifact(out, "masks")
     assert art["flicker"].tolist() == [[False, False, False], [False, False, True]]
     rows = list(csv.DictReader(open(tmp_path / "cov.csv", newline="")))
@@ -129,6 +133,11 @@ def test_report_csv_figure_and_planted_flicker(clean, tmp_path):
                                rtol=1e-7)
     np.testing.assert_allclose([float(r["time_s"]) for r in rows], [0, 0.05, 0.1] * 2)
     assert (tmp_path / "cov.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # ... the figure of the stage's in-memory report, flicker cross included.
+    plot_coverage(tmp_path / "direct.png", gt["names"][:2], np.arange(3) / 20.0,
+                  art["coverage"], art["flicker"], title="Mask coverage per view "
+                                                         "(threshold backend)")
+    assert (tmp_path / "cov.png").read_bytes() == (tmp_path / "direct.png").read_bytes()
 
 
 def test_deterministic_bytes_and_params(clean, tmp_path):

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from conftest import copy_workflow, run_snakemake
+from conftest import REPO, copy_workflow, run_snakemake
 from vessel4d.errors import InputError
 from vessel4d.graph import Curation
 from vessel4d.io import read_artifact
@@ -24,8 +25,13 @@ SHEET = ("trial\tcondition\tsource\tsource_format\tmm_per_unit\tfps\trois\tcurat
 
 
 def _checkout(tmp_path):
+    """A workflow directory with the repository's config and session sheet, and SHEET."""
     (tmp_path / "config").mkdir()
-    (tmp_path / "config" / "config.yaml").write_text("trials: config/t.tsv\n")
+    for name in ("config.yaml", "sessions.tsv"):
+        shutil.copy(REPO / "config" / name, tmp_path / "config" / name)
+    config = tmp_path / "config" / "config.yaml"
+    config.write_text(config.read_text().replace("trials: config/trials.tsv",
+                                                 "trials: config/t.tsv"))
     (tmp_path / "config" / "t.tsv").write_text(SHEET)
     return tmp_path
 
@@ -106,3 +112,115 @@ def test_an_empty_rois_cell_reads_the_trials_own_roi_file(workflow_dir):
                 workflow_dir / "resources/rois/tube_pull.yaml")
     dry = run_snakemake(workflow_dir, "-n", target, "--config", "trials=config/tiny.tsv")
     assert dry.returncode == 0, dry.stderr[-3000:]
+
+
+# ---------------------------------------------------------------- the study model
+
+
+def _study(*configfiles, **overrides):
+    from vessel4d.study import Study, load_config, merge_config
+
+    return Study(merge_config(load_config(configfiles, workdir=REPO), overrides), workdir=REPO)
+
+
+def test_default_study_classifies_its_trials():
+    study = _study()
+    sweep = ["synth_bulk", *(f"synth_pull_{k}mm" for k in range(1, 6))]
+    bench = ["synth_bench_cervical", "synth_bench_terminus"]
+    assert study.synthetic == study.front == study.reconstructed == sweep + bench
+    assert study.validated == study.front_synthetic == sweep + bench
+    assert study.oracle == study.imported == []
+    assert study.calibrated_sessions == ["paper_rig_real", "synth_rig"]
+    # The figures show our reconstructions; pulls by magnitude, the bulk control first.
+    assert study.figure_trials == sweep
+    assert study.compared_conditions == ["bench-cervical", "bench-terminus"]
+    assert study.compared == bench
+    assert study.results == "results"
+    assert study.session_stills("synth_rig") == "results/synthetic/synth_pull_3mm/calibration"
+
+
+def test_shipped_studies_write_disjoint_outputs():
+    """No two shipped configs build the same file (the shared tube examples aside, which
+    every shipped config generates with the same example section)."""
+    from vessel4d.study import load_config
+
+    configs = ["config/quick.yaml", "config/oracle.yaml",
+               "config/reconstruction_validation.yaml", "config/paper.yaml"]
+    outputs = {"default": set(_study().all_outputs())}
+    for name in configs:
+        outputs[name] = set(_study(name).all_outputs())
+        assert load_config([name], workdir=REPO)["example"] == load_config(
+            [], workdir=REPO)["example"]
+    names = sorted(outputs)
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            shared = {p for p in outputs[a] & outputs[b] if not p.startswith("results/examples/")}
+            assert not shared, (a, b, sorted(shared)[:5])
+    quick = _study("config/quick.yaml")
+    assert quick.session_stills("synth_rig") == (
+        "results/quick/synthetic/synth_pull_3mm/calibration")
+    assert quick.rois_file("synth_pull_3mm_oracle") == Path(
+        "results/quick/synthetic/synth_pull_3mm/rois.yaml")
+
+
+def test_quick_study_options_per_trial():
+    study = _study("config/quick.yaml")
+    assert study.imported == ["tube_pull", "tube_bulk"]
+    assert study.oracle == ["synth_pull_3mm_oracle"]
+    assert study.synthetic_source("synth_pull_3mm_oracle") == "synth_pull_3mm"
+    assert study.validation_source("synth_pull_3mm_oracle") == "oracle"
+    # The generated lead-in (6 frames at 20 Hz) is trimmed off a synthetic recording.
+    assert study.ingest_options("synth_pull_3mm")["start_s"] == pytest.approx(0.3)
+    assert study.segmentation_options("synth_pull_3mm")["threshold_preset"] == \
+        "black-background"
+    assert study.synthetic_options("synth_pull_3mm")["magnitude_mm"] == 3.0
+    assert study.import_options("tube_pull") == dict(source_format="npy-xyzrgb",
+                                                     mm_per_unit=1.0, fps=20.0)
+    assert study.curation_input("tube_pull") == ["resources/curation/tube_pull.yaml"]
+    assert study.curation_input("tube_bulk") == []
+    applied = _study("config/quick.yaml", auto_curation={"apply": True})
+    assert applied.curation_input("tube_bulk") == [
+        "results/quick/trials/tube_bulk/curation_suggested.yaml"]
+    assert study.suggestion_views("synth_pull_3mm_oracle") == [
+        "results/quick/trials/synth_pull_3mm/views.h5"]
+    assert study.compared_conditions == ["pull", "bulk"]
+
+
+def test_config_merge_and_defaults():
+    from vessel4d.study import merge_config, validate_config
+
+    merged = merge_config({"a": {"x": 1, "y": 2}, "b": 1}, {"a": {"y": 3}, "c": [1]})
+    assert merged == {"a": {"x": 1, "y": 3}, "b": 1, "c": [1]}
+    config = _study().config
+    without = {k: v for k, v in config.items() if k not in ("results", "calibrate_sessions")}
+    filled = validate_config(without)
+    assert filled["results"] == "results" and filled["calibrate_sessions"] == []
+    with pytest.raises(InputError, match=r"config coherence\.alpha: 'x' is not of type"):
+        validate_config(merge_config(config, {"coherence": {"alpha": "x"}}))
+    with pytest.raises(InputError, match="config results"):
+        validate_config(merge_config(config, {"results": "../elsewhere"}))
+
+
+def test_study_errors_name_the_sheet_row_and_field(tmp_path):
+    from vessel4d.study import Study, load_config, parse_order_overrides
+
+    root = _checkout(tmp_path)
+    (root / "config" / "t.tsv").write_text(SHEET.replace("synth\tpull\t\tsynthetic",
+                                                         "synth\tstretch\t\tsynthetic"))
+    with pytest.raises(InputError, match=r"t\.tsv: invalid trial sheet:\n  row 3 \(synth\), "
+                                         r"condition: 'stretch' is not one of"):
+        Study(load_config(workdir=root), workdir=root)
+    (root / "config" / "t.tsv").write_text(SHEET.replace("synth_oracle\tpull\tsynth\t",
+                                                         "synth_oracle\tpull\tnowhere\t"))
+    with pytest.raises(InputError, match=r"oracle trials must name a synthetic trial.*nowhere"):
+        Study(load_config(workdir=root), workdir=root)
+    (root / "config" / "t.tsv").write_text(SHEET.replace("synth_rig", "nowhere"))
+    with pytest.raises(InputError, match=r"session\(s\) \['nowhere'\].*sessions\.tsv"):
+        Study(load_config(workdir=root), workdir=root)
+    (root / "config" / "t.tsv").write_text(SHEET + SHEET.splitlines(True)[1])
+    with pytest.raises(InputError, match=r"repeated: \['tube_pull'\]"):
+        Study(load_config(workdir=root), workdir=root)
+    assert parse_order_overrides("cam3=rot180, cam8=flip_lr") == {"cam3": "rot180",
+                                                                  "cam8": "flip_lr"}
+    with pytest.raises(InputError, match="'cam3' is not CAMERA=ORDER"):
+        parse_order_overrides("cam3")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 
 import imageio.v3 as iio
@@ -13,6 +14,7 @@ from scipy.spatial import cKDTree
 from vessel4d.io import read_artifact
 from vessel4d.io.regions import read_rois
 from vessel4d.synthetic import cameras as cams
+from vessel4d.synthetic.figures import recorded_views, synthetic_previews
 from vessel4d.synthetic.generate import (LIGHT_OFF_FRACTION, SynthesisConfig,
                                          board_marker_geometry, synthesize)
 
@@ -41,8 +43,8 @@ def _rig_from_gt(gt):
 
 def test_trial_layout(pull_trial):
     names = {p.name for p in pull_trial.iterdir()}
-    assert {"recording", "calibration", "rois.yaml", "gt.h5", "preview_views.png",
-            "preview_deformation.png"} <= names
+    # The generator plots nothing: the previews are drawn from these files.
+    assert names == {"recording", "calibration", "rois.yaml", "gt.h5"}
     meta = yaml.safe_load((pull_trial / "recording" / "recording.yaml").read_text())
     assert meta["synthetic"] is True and meta["frames"] == 4 and len(meta["cameras"]) == 9
     first = iio.imread(pull_trial / "recording" / "cam1" / "000000.png")
@@ -55,6 +57,19 @@ def test_trial_layout(pull_trial):
     gt = read_artifact(pull_trial / "gt.h5", "synthetic-gt")
     assert gt.attrs["condition"] == "pull" and gt.attrs["magnitude_mm"] == 3.0
     assert gt.attrs["synthetic"]
+
+
+def test_previews_are_drawn_from_the_trial_files(pull_trial, tmp_path):
+    synthetic_previews(pull_trial / "gt.h5", pull_trial / "recording", pull_trial / "rois.yaml",
+                       tmp_path / "views.png", tmp_path / "deformation.png")
+    for name in ("views.png", "deformation.png"):
+        assert iio.imread(tmp_path / name).shape[0] > 300
+    # The views shown are the last ground-truth frame as recorded.
+    names = [f"cam{k}" for k in range(1, 10)]
+    views = recorded_views(pull_trial / "recording", names, 3)
+    for k, name in enumerate(names):
+        np.testing.assert_array_equal(
+            views[k], iio.imread(pull_trial / "recording" / name / "000003.png"))
 
 
 def test_projected_surface_points_fill_the_silhouettes(pull_trial):
@@ -118,6 +133,21 @@ def test_same_seed_gives_identical_bytes(tmp_path):
     assert _digests(tmp_path / "a") == _digests(tmp_path / "b")
     gt = read_artifact(tmp_path / "a" / "gt.h5", "synthetic-gt")
     assert gt.attrs["variant"] == "benchtop"
+    # The previews read each camera's last frame after the lead-in and its lag, from
+    # the lossless composite exactly as from per-camera PNGs of the same trial.
+    synthesize(tmp_path / "c", dataclasses.replace(config, layout="cameras"), progress=False)
+    names = list(gt["cameras/names"])
+    composite = recorded_views(tmp_path / "a" / "recording", names, 1)
+    np.testing.assert_array_equal(composite,
+                                  recorded_views(tmp_path / "c" / "recording", names, 1))
+    np.testing.assert_array_equal(composite[8],
+                                  iio.imread(tmp_path / "c" / "recording" / "cam9" / "000005.png"))
+    for trial in ("a", "c"):
+        out = tmp_path / trial
+        synthetic_previews(out / "gt.h5", out / "recording", out / "rois.yaml",
+                           out / "preview_views.png", out / "preview_deformation.png")
+    for name in ("preview_views.png", "preview_deformation.png"):
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "c" / name).read_bytes()
     # benchtop-like: no black background
     import imageio_ffmpeg
     reader = imageio_ffmpeg.read_frames(str(tmp_path / "a" / "recording" / "composite.mkv"))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -11,6 +12,7 @@ import pandas as pd
 import pytest
 
 from conftest import copy_workflow, result_digests, run_snakemake
+from test_provenance import check_audit
 
 pytestmark = pytest.mark.workflow
 
@@ -45,9 +47,12 @@ def test_quick_study_runs_deterministically_and_reruns_nothing(tmp_path):
     cache = {"SNAKEMAKE_OUTPUT_CACHE": str(tmp_path / "cache")}
     (tmp_path / "cache").mkdir()
     logs = {}
+    # The first checkout's stages record the modules they load (vessel4d.runner).
+    audit = tmp_path / "imports.jsonl"
     for wd in (first, second):
         (wd / "config" / "fast_reconstruction.yaml").write_text(FAST_RECONSTRUCTION)
-        result = run_snakemake(wd, *QUICK_FAST, "--cache", env=cache)
+        env = dict(cache, VESSEL4D_IMPORT_AUDIT=str(audit)) if wd == first else cache
+        result = run_snakemake(wd, *QUICK_FAST, "--cache", env=env)
         assert result.returncode == 0, result.stderr[-3000:]
         logs[wd] = result.stdout + result.stderr
     for output in ("results/quick/trials/synth_pull_3mm/trajectories.h5",
@@ -59,6 +64,8 @@ def test_quick_study_runs_deterministically_and_reruns_nothing(tmp_path):
     job_log = "results/quick/logs/synth_pull_3mm/reconstruct.log"
     assert "reconstruct_trial finished in" in (first / job_log).read_text()
     assert (second / job_log).read_text() == ""
+    # Every job loaded only modules of its rule's derived import closure.
+    assert check_audit(audit) >= 40
     digests = result_digests(first)
     assert "results/quick/trials/tube_pull/metrics.h5" in digests
     assert "results/quick/study_summary.csv" in digests
@@ -130,6 +137,9 @@ def _check_oracle_sweep(wd):
     assert "heatmaps.png" in html and "synthetic_validation.csv" in html
 
 
+UPSTREAM_STAGES = {"example_tube", "synthesize", "ingest", "calibrate", "segment",
+                   "prepare_views", "reconstruct", "import_trajectories", "oracle_trajectories",
+                   "cluster", "build_graph", "suggest_curation", "curate"}
 DOWNSTREAM_OF_TRACK = {"track", "metrics", "trial_videos", "validate_trial", "study_summary",
                        "condition_comparison", "validation_tables", "export_paraview", "all"}
 
@@ -164,10 +174,25 @@ def _check_reruns(wd, tmp_path):
     src = tmp_path / "edited_src"
     shutil.copytree(Path(__file__).resolve().parents[1] / "src", src)
     module = src / "vessel4d" / "graph" / "coherence.py"
-    module.write_text(module.read_text() + "\n# an edit\n")
+    original = module.read_text()
+    module.write_text(original + "\n# an edit\n")
     dry = run_snakemake(wd, "-n", *QUICK_FAST, env={"PYTHONPATH": str(src)})
     assert dry.returncode == 0, dry.stderr[-3000:]
     assert set(_job_counts(dry.stdout)) == DOWNSTREAM_OF_TRACK, dry.stdout[-3000:]
+    module.write_text(original)
+    # A plotting edit reruns figures only; a rasterizer edit the reconstruction and what
+    # follows it, nothing before it.
+    for name, rerun, kept in (("plotting.py", set(), UPSTREAM_STAGES | {"track", "metrics"}),
+                              ("reconstruct/raster_torch.py", {"reconstruct", "track"},
+                               UPSTREAM_STAGES - {"reconstruct"})):
+        module = src / "vessel4d" / name
+        original = module.read_text()
+        module.write_text(original + "\n# an edit\n")
+        dry = run_snakemake(wd, "-n", *QUICK_FAST, env={"PYTHONPATH": str(src)})
+        module.write_text(original)
+        assert dry.returncode == 0, dry.stderr[-3000:]
+        jobs = set(_job_counts(dry.stdout))
+        assert jobs and rerun <= jobs and not jobs & kept, (name, jobs)
 
 
 def _check_reconstruction(wd):
@@ -372,10 +397,19 @@ def test_rules_are_snakefmt_formatted():
     assert result.returncode == 0, result.stdout + result.stderr
 
 
+NO_SOFTWARE_ENV = "Specify a conda environment or container for each rule."
+
+
 def test_lint_is_clean(workflow_dir):
+    """No lint but the one the workflow accepts on purpose: rules name no conda
+    environment or container (the environment is the README's virtual environment;
+    docs/workflow.md, "Software environment")."""
     result = run_snakemake(workflow_dir, "--lint")
-    assert result.returncode == 0, result.stdout[-3000:]
-    assert "Congratulations" in result.stdout + result.stderr
+    text = result.stdout + result.stderr
+    assert "Lints for snakefile" not in text, text[-3000:]
+    titles = re.findall(r"^    \* (.+?):?$", text, re.M)
+    assert len(titles) >= 25, text[-3000:]
+    assert set(titles) == {NO_SOFTWARE_ENV.rstrip(".") + "."}, set(titles)
 
 
 def test_ply_folder_and_trajectories_sources_agree_with_npy(workflow_dir, tube_npy):

@@ -26,7 +26,10 @@ import sys
 from pathlib import Path
 
 from vessel4d import __version__, stages
+from vessel4d.calibrate.board import Board
+from vessel4d.errors import InputError
 from vessel4d.runner import run_stage
+from vessel4d.settings import CONFIG_SECTIONS, add_arguments, from_arguments, section_class
 
 
 def _example(args) -> None:
@@ -41,6 +44,12 @@ def _synthesize(args) -> None:
                    lead_in_frames=args.lead_in_frames, calibration_scale=args.calibration_scale,
                    board_marker=None if args.board_marker == "none" else args.board_marker)
     run_stage(stages.synthesize_trial, args.out, **options)
+    # Drawn from the written trial, as the workflow's synthetic_previews job draws them.
+    from vessel4d.synthetic.figures import synthetic_previews
+
+    out = Path(args.out)
+    run_stage(synthetic_previews, out / "gt.h5", out / "recording", out / "rois.yaml",
+              out / "preview_views.png", out / "preview_deformation.png")
 
 
 def _import(args) -> None:
@@ -48,23 +57,47 @@ def _import(args) -> None:
               mm_per_unit=args.mm_per_unit, fps=args.fps)
 
 
-def analyze(trajectories, rois, out_dir, *, curation=None) -> None:
-    """Run filter/cluster -> graph -> curate -> track -> metrics with the paper's defaults.
+def _analysis_settings():
+    """(config section, settings dataclass) of the analysis stages, in pipeline order."""
+    return [(section, section_class(section)) for section in CONFIG_SECTIONS]
 
-    Writes the same artifacts and tables as the workflow into ``out_dir``.
+
+def analyze(trajectories, rois, out_dir, *, curation=None, primary_variant="scf",
+            **settings) -> None:
+    """Run filter/cluster -> graph -> curate -> track -> metrics.
+
+    Writes the same artifacts and tables as the workflow into ``out_dir``. ``settings``
+    are fields of the analysis settings dataclasses (:data:`vessel4d.settings.CONFIG_SECTIONS`;
+    the paper's values where not given), e.g. ``alpha=0.2``.
     """
+    import dataclasses
+
+    chosen = {}
+    for section, cls in _analysis_settings():
+        names = {f.name for f in dataclasses.fields(cls)}
+        chosen[section] = dataclasses.asdict(cls(**{k: v for k, v in settings.items()
+                                                   if k in names}))
+    unknown = set(settings) - {k for values in chosen.values() for k in values}
+    if unknown:
+        raise TypeError(f"analyze: unknown settings {sorted(unknown)}")
     out = Path(out_dir)
-    stages.cluster_trajectories(trajectories, out / "clusters.h5")
-    stages.build_graph(trajectories, out / "clusters.h5", out / "graph.h5")
+    stages.cluster_trajectories(trajectories, out / "clusters.h5", **chosen["filter"],
+                                **chosen["cluster"])
+    stages.build_graph(trajectories, out / "clusters.h5", out / "graph.h5", **chosen["graph"])
     stages.curate_graph(out / "graph.h5", out / "graph_curated.h5", curation=curation)
     stages.track_graph(trajectories, out / "clusters.h5", out / "graph_curated.h5",
-                       out / "tracks.h5")
+                       out / "tracks.h5", **chosen["coherence"])
     stages.compute_metrics(out / "tracks.h5", rois, out / "metrics.h5", out / "metrics.csv",
-                           out / "summary.csv")
+                           out / "summary.csv", primary_variant=primary_variant,
+                           **chosen["stress"])
 
 
 def _analyze(args) -> None:
-    run_stage(analyze, args.trajectories, args.rois, args.out, curation=args.curation)
+    settings = {}
+    for _, cls in _analysis_settings():
+        settings.update(from_arguments(args, cls))
+    run_stage(analyze, args.trajectories, args.rois, args.out, curation=args.curation,
+              primary_variant=args.primary_variant, **settings)
 
 
 def _inspect(args) -> None:
@@ -106,16 +139,20 @@ def _calibrate(args) -> None:
                    intrinsics=args.intrinsics, distortion=args.distortion, refine=args.refine,
                    accept_implausible=args.accept_implausible)
     out = Path(args.out)
-    report = {}
-    if args.report_dir:
-        folder = Path(args.report_dir)
-        report = dict(corners_figure=folder / "corners.png", rig_figure=folder / "rig.png",
-                      report_csv=folder / "cameras.csv")
+    images = args.folder or _key_values(args.images, "--images")
+    report = dict(report_csv=Path(args.report_dir) / "cameras.csv") if args.report_dir else {}
     if args.folder:
-        run_stage(calibrate_folder, args.folder, out, **options, **report)
+        run_stage(calibrate_folder, images, out, **options, **report)
     else:
-        run_stage(calibrate_session, _key_values(args.images, "--images"), out, **options,
-                  **report)
+        run_stage(calibrate_session, images, out, **options, **report)
+    if args.report_dir:
+        # The figures are drawn from the written calibration, as the workflow's
+        # calibration_report job draws them.
+        from vessel4d.calibrate.report import calibration_figures
+
+        folder = Path(args.report_dir)
+        run_stage(calibration_figures, out, images, corners_figure=folder / "corners.png",
+                  rig_figure=folder / "rig.png")
 
 
 def _ingest(args) -> None:
@@ -135,11 +172,14 @@ def _ingest(args) -> None:
 def _segment(args) -> None:
     from vessel4d.segment import segment_frames
 
+    from vessel4d.segment.report import coverage_figure
+
     stem = Path(args.out).with_suffix("")
     run_stage(segment_frames, args.frames, args.out, backend=args.backend,
               threshold_preset=args.preset, checkpoint=args.checkpoint,
               model_config=args.model_config, prompts=args.prompts, device=args.device,
-              report_csv=f"{stem}_coverage.csv", report_figure=f"{stem}_coverage.png")
+              report_csv=f"{stem}_coverage.csv")
+    run_stage(coverage_figure, args.out, f"{stem}_coverage.png")
 
 
 def _views(args) -> None:
@@ -158,13 +198,18 @@ def _reconstruct(args) -> None:
     if args.report_dir:
         folder = Path(args.report_dir)
         report = dict(log_csv=folder / "training_log.csv", psnr_csv=folder / "psnr.csv",
-                      preview_png=folder / "preview.png")
+                      preview=folder / "preview.h5")
     try:
         overrides = json.loads(args.set) if args.set else None
     except json.JSONDecodeError as exc:
         raise SystemExit(f"vessel4d reconstruct: --set is not JSON ({exc})") from None
     run_stage(reconstruct_trial, args.views, args.out, preset=args.preset, overrides=overrides,
               checkpoint_dir=args.checkpoint_dir, **report)
+    if args.report_dir:
+        # Drawn from preview.h5, as the workflow's reconstruction_preview job draws it.
+        from vessel4d.reconstruct.preview import reconstruction_preview
+
+        run_stage(reconstruction_preview, report["preview"], folder / "preview.png")
 
 
 def _export_dnerf(args) -> None:
@@ -177,7 +222,10 @@ def _export_dnerf(args) -> None:
 def _export_vtk(args) -> None:
     from vessel4d.study import trial_files
 
-    files = trial_files(args.trial, workdir=args.workdir, configfile=args.configfile)
+    try:
+        files = trial_files(args.trial, workdir=args.workdir, configfile=args.configfile)
+    except InputError as exc:
+        raise SystemExit(f"vessel4d export-vtk: {exc}") from None
     out = Path(args.out) if args.out else files.trial_dir
     inputs = [files.artifact(name) for name in
               ("tracks.h5", "metrics.h5", "trajectories.h5", "clusters.h5")]
@@ -283,6 +331,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rois", required=True)
     p.add_argument("--curation")
     p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--primary-variant", choices=("scf", "raw"), default="scf",
+                   help="which tracks the CSV tables report (default: scf)")
+    for section, cls in _analysis_settings():
+        add_arguments(p, cls, title=f"{section} (config section {section!r})")
     p.set_defaults(func=_analyze)
 
     p = sub.add_parser("calibrate", help="calibrate a camera rig from chessboard stills or videos")
@@ -291,8 +343,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "or a video")
     p.add_argument("--folder", help="instead of --images: a folder of <camera>.<ext> images or "
                                     "videos, or <camera>/ image folders")
-    p.add_argument("--board", type=_board, default=(7, 5), help="inner corners, e.g. 7x5")
-    p.add_argument("--square-mm", type=float, default=7.74375)
+    p.add_argument("--board", type=_board, default=Board.inner_corners,
+                   help="inner corners, e.g. 7x5 (default: the paper's board, %(default)s)")
+    p.add_argument("--square-mm", type=float, default=Board.square_mm,
+                   help="square side in mm (default: the paper's board, %(default)s)")
     p.add_argument("--first-square", choices=("auto", "black", "white"), default="auto",
                    help="colour of the square at the board's (-x, -y) corner (auto: inferred "
                         "from the marked views)")
@@ -359,7 +413,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", choices=("cpu-demo", "paper"), default="cpu-demo")
     p.add_argument("--set", help='JSON overrides, e.g. \'{"fine_iterations": 3000}\'')
     p.add_argument("--checkpoint-dir", help="resume from / checkpoint to this folder")
-    p.add_argument("--report-dir", help="write training_log.csv, psnr.csv, preview.png here")
+    p.add_argument("--report-dir",
+                   help="write training_log.csv, psnr.csv, preview.h5 and preview.png here")
     p.add_argument("--out", required=True, help="trajectories.h5")
     p.set_defaults(func=_reconstruct)
 

@@ -13,7 +13,8 @@ import numpy as np
 import pandas as pd
 
 from vessel4d.errors import InputError
-from vessel4d.io import atomic_path, open_artifact, read_artifact
+from vessel4d.io import open_artifact, read_artifact
+from vessel4d.io.tables import write_table
 from vessel4d.validation import front
 from vessel4d.views import rescale_intrinsics
 
@@ -96,8 +97,7 @@ def validate_front(gt_path: PathLike, calibration_path: PathLike, masks_path: Pa
              "min points within 1 px of the masks %.4f", trial, table["center_error_mm"].max(),
              100 * table[["fx_rel_error", "fy_rel_error"]].to_numpy().max(),
              table["iou_min"].min(), table["points_near_mask_min"].min())
-    with atomic_path(out_csv) as tmp:
-        table.to_csv(tmp, index=False, float_format="%.6g")
+    write_table(table, out_csv, float_format="%.6g")
     return table
 
 

@@ -7,9 +7,20 @@ estimate of absolute wall stress.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from vessel4d.geometry import edge_lengths
+from vessel4d.settings import setting
+
+
+@dataclass(frozen=True)
+class StressSettings:
+    """Neo-Hookean stress proxy (Eqs. 12-13; config section ``stress``)."""
+
+    youngs_modulus_mpa: float = setting(1.15, "silicone Young's modulus E (MPa)")
+    poisson_ratio: float = setting(0.5, "nu; mu = E / (2 (1 + nu)) = E / 3")
 
 # Frames x edges per block in edge_stretch (keeps temporaries in cache; results do
 # not depend on it).
@@ -54,13 +65,15 @@ def edge_stretch(vertices: np.ndarray, edges: np.ndarray) -> np.ndarray:
     return stretch
 
 
-def shear_modulus(youngs_modulus_mpa: float = 1.15, poisson_ratio: float = 0.5) -> float:
+def shear_modulus(youngs_modulus_mpa: float = StressSettings.youngs_modulus_mpa,
+                  poisson_ratio: float = StressSettings.poisson_ratio) -> float:
     """Shear modulus ``mu = E / (2 (1 + nu))`` in MPa (paper: 1.15 / 3 = 0.383 MPa)."""
     return youngs_modulus_mpa / (2.0 * (1.0 + poisson_ratio))
 
 
 def neo_hookean_stress(
-    stretch: np.ndarray, *, youngs_modulus_mpa: float = 1.15, poisson_ratio: float = 0.5
+    stretch: np.ndarray, *, youngs_modulus_mpa: float = StressSettings.youngs_modulus_mpa,
+    poisson_ratio: float = StressSettings.poisson_ratio,
 ) -> np.ndarray:
     """Signed Neo-Hookean uniaxial stress proxy ``sigma = mu (lambda^2 - 1/lambda)``.
 

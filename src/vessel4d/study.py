@@ -1,8 +1,12 @@
-"""Where a trial's files live in a workflow checkout (for the CLI's ``TRIAL`` commands).
+"""The study: config, trial sheet and session sheet, read and validated once, and every
+per-trial question the workflow's rules, the CLI and the editors ask (:class:`Study`).
 
-The workflow's layout (``<results>/trials/<trial>/...``, the config's ``results``
-folder) and the trial sheet named by the config's ``trials`` key decide the paths; the rules (``rules/common.smk``) use
-the same two conventions for the user-edited files:
+``rules/common.smk`` builds one :class:`Study` from Snakemake's ``config`` and keeps only
+one-line input functions over it; ``vessel4d export-vtk`` and the editors build the same
+study from the config files (:meth:`Study.from_files`), merged as Snakemake merges them.
+
+The workflow's layout is ``<results>/trials/<trial>/...`` (``results``: the config's
+results folder) and the user-edited files are found by two conventions:
 
 - curation: the sheet's ``curation`` cell, else ``resources/curation/<trial>.yaml``
   when that file exists;
@@ -15,7 +19,9 @@ never an artifact under ``results/``.
 
 from __future__ import annotations
 
+import copy
 import os
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,6 +29,32 @@ import pandas as pd
 import yaml
 
 from vessel4d.errors import InputError
+
+#: The workflow's own config, always loaded first (Snakefile ``configfile:``).
+DEFAULT_CONFIG = "config/config.yaml"
+#: JSON schemas of the config and the sheets (package data).
+SCHEMA_DIR = Path(__file__).resolve().parent / "schemas"
+
+TRIAL_COLUMNS = ["trial", "condition", "source", "source_format", "mm_per_unit", "fps",
+                 "rois", "curation"]
+SESSION_COLUMNS = ["session", "calibration"]
+NUMERIC_COLUMNS = ("mm_per_unit", "fps", "magnitude_mm", "start_s", "end_s")
+IMPORTED_FORMATS = ("trajectories-h5", "ply-4dgs", "npy-xyzrgb")
+#: Frame rate of a synthetic trial whose sheet row leaves fps empty (Hz).
+DEFAULT_SYNTHETIC_FPS = 20.0
+
+VALIDATION_TABLES = ["synthetic_validation", "synthetic_validation_supp",
+                     "regional_summary", "scf_ablation"]
+VALIDATION_FIGURES = [
+    "agreement_displacement_scf", "agreement_stress_scf", "agreement_displacement_no_scf",
+    "agreement_stress_no_scf", "heatmaps", "bulk_control_displacement",
+    "bulk_control_stress", "bulk_stress_histogram", "pulling_maps_displacement",
+    "pulling_maps_stress", "regional_bars_displacement", "regional_bars_stress",
+    "scf_stress_maps",
+]
+CONDITION_TABLES = ["condition_summary.csv", "condition_summary.tex", "condition_pairs.csv"]
+CONDITION_FIGURES = ["condition_bars_displacement", "condition_bars_stress",
+                     "condition_maps_displacement", "condition_maps_stress"]
 
 CURATION_DIR = Path("resources/curation")
 ROIS_DIR = Path("resources/rois")
@@ -105,17 +137,526 @@ class TrialFiles:
         return self.trial_dir / name
 
 
-def _read_sheet(path: Path) -> pd.DataFrame:
+
+
+# ------------------------------------------------------------------------ config
+
+def merge_config(base: Mapping, override: Mapping) -> dict:
+    """``override`` merged into ``base`` section by section, as Snakemake merges
+    ``--configfile`` files over the workflow's ``configfile:``."""
+    merged = dict(base)
+    for key, value in override.items():
+        if isinstance(value, Mapping) and isinstance(merged.get(key), Mapping):
+            merged[key] = merge_config(merged[key], value)
+        else:
+            merged[key] = value
+    return merged
+
+
+def _validator(schema: Mapping, *, set_defaults: bool):
+    import jsonschema
+
+    base = jsonschema.Draft202012Validator
+    if not set_defaults:
+        return base(schema)
+    # Fill a property's schema default where the config leaves it out, as Snakemake's
+    # validate(..., set_default=True) does.
+    properties = base.VALIDATORS["properties"]
+
+    def properties_with_defaults(validator, props, instance, schema):
+        if isinstance(instance, dict):
+            for key, sub in props.items():
+                if isinstance(sub, dict) and "default" in sub:
+                    instance.setdefault(key, copy.deepcopy(sub["default"]))
+        yield from properties(validator, props, instance, schema)
+
+    return jsonschema.validators.extend(base, {"properties": properties_with_defaults})(schema)
+
+
+def _schema(name: str) -> dict:
+    with open(SCHEMA_DIR / name, encoding="utf-8") as fh:
+        return yaml.safe_load(fh)
+
+
+def _where(error) -> str:
+    return ".".join(str(p) for p in error.absolute_path) or "(top level)"
+
+
+def validate_config(config: Mapping) -> dict:
+    """A copy of ``config`` checked against ``vessel4d/schemas/config.schema.yaml``, with
+    the schema's defaults filled in.
+
+    Raises
+    ------
+    InputError
+        Naming the config key and what was expected.
+    """
+    from vessel4d.settings import CONFIG_SECTIONS, defaults, section_class
+
+    config = copy.deepcopy(dict(config))
+    for section in CONFIG_SECTIONS:
+        # One source for these defaults: the stage's settings dataclass.
+        values = config.setdefault(section, {})
+        if isinstance(values, dict):
+            for key, value in defaults(section_class(section)).items():
+                values.setdefault(key, value)
+    validator = _validator(_schema("config.schema.yaml"), set_defaults=True)
+    errors = sorted(validator.iter_errors(config), key=lambda e: list(e.absolute_path))
+    if errors:
+        lines = [f"config {_where(e)}: {e.message}" for e in errors[:10]]
+        raise InputError("invalid config:\n  " + "\n  ".join(lines))
+    return config
+
+
+def load_config(configfiles: Sequence[str | os.PathLike] = (), *,
+                workdir: str | os.PathLike = ".") -> dict:
+    """The study config as the workflow sees it: ``config/config.yaml`` with each of
+    ``configfiles`` (relative to ``workdir``) merged over it, validated, defaults filled."""
+    workdir = Path(workdir)
+    config: dict = {}
+    for name in dict.fromkeys([DEFAULT_CONFIG, *map(str, configfiles)]):
+        path = workdir / name
+        if not path.is_file():
+            raise InputError(f"{path}: config file not found (pass --configfile)")
+        with open(path, encoding="utf-8") as fh:
+            loaded = yaml.safe_load(fh) or {}
+        if not isinstance(loaded, dict):
+            raise InputError(f"{path}: expected a YAML mapping of config keys")
+        config = merge_config(config, loaded)
+    return validate_config(config)
+
+
+# ------------------------------------------------------------------------ sheets
+
+def _number_or_text(value):
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return value
+
+
+def read_sheet(path: str | os.PathLike, *, kind: str, key: str, columns: Sequence[str],
+               schema: Mapping, config_key: str) -> pd.DataFrame:
+    """A tab-separated sheet, checked row by row against ``schema``.
+
+    Empty cells are None; numeric columns are numbers. The result is indexed by
+    ``key`` (kept as a column too).
+
+    Raises
+    ------
+    InputError
+        Naming the sheet, the row and the column: a missing file or column, a cell
+        the schema rejects, a repeated name.
+    """
+    path = Path(path)
     if not path.is_file():
-        raise InputError(f"{path}: trial sheet not found (config key 'trials')")
+        raise InputError(f"{path}: {kind} sheet not found (config key '{config_key}')")
     sheet = pd.read_csv(path, sep="\t", comment="#", dtype=str, keep_default_na=False)
-    if "trial" not in sheet.columns:
-        raise InputError(f"{path}: trial sheet has no 'trial' column")
-    return sheet.set_index("trial", drop=False)
+    missing = [c for c in columns if c not in sheet.columns]
+    if missing:
+        raise InputError(f"{path}: {kind} sheet is missing column(s) {', '.join(missing)}; "
+                         f"expected columns: {', '.join(columns)}")
+    sheet = sheet.replace("", None)
+    for column in NUMERIC_COLUMNS:
+        if column in sheet.columns:
+            sheet[column] = sheet[column].map(_number_or_text, na_action="ignore")
+    validator = _validator(schema, set_defaults=False)
+    problems = []
+    for number, row in enumerate(sheet.to_dict("records"), start=1):
+        record = {k: v for k, v in row.items() if v is not None and not pd.isna(v)}
+        for error in validator.iter_errors(record):
+            field = _where(error) if error.absolute_path else "row"
+            problems.append(f"row {number} ({record.get(key, '?')}), {field}: {error.message}")
+    if problems:
+        raise InputError(f"{path}: invalid {kind} sheet:\n  " + "\n  ".join(problems[:10]))
+    repeated = sheet[key][sheet[key].duplicated()].tolist()
+    if repeated:
+        raise InputError(f"{path}: {key} names must be unique; repeated: {repeated}")
+    return sheet.set_index(key, drop=False)
+
+
+def parse_order_overrides(text: str | None, *, where: str = "order_overrides"
+                          ) -> dict[str, str]:
+    """``'cam3=rot180 cam8=flip_lr'`` (or comma-separated) -> ``{'cam3': 'rot180', ...}``."""
+    overrides = {}
+    for item in (text or "").replace(",", " ").split():
+        camera, sep, order = item.partition("=")
+        if not sep or not camera or not order:
+            raise InputError(f"{where}: entry {item!r} is not CAMERA=ORDER")
+        overrides[camera] = order
+    return overrides
+
+
+# ------------------------------------------------------------------------- study
+
+class Study:
+    """A study: its config, trial sheet and session sheet, and every per-trial answer the
+    workflow's rules (and the CLI and the editors) need.
+
+    Parameters
+    ----------
+    config : mapping
+        The merged study config (Snakemake's ``config``, or :func:`load_config`); it is
+        validated here and the schema's defaults are filled in (``self.config``).
+    workdir : path-like, optional
+        The workflow directory: relative paths of the config and the sheets are
+        resolved against it, as Snakemake does.
+
+    Raises
+    ------
+    InputError
+        An invalid config or sheet, an oracle trial without its synthetic trial, a
+        session no sheet row defines, a comparison of absent conditions.
+    """
+
+    def __init__(self, config: Mapping, *, workdir: str | os.PathLike = "."):
+        self.workdir = Path(workdir)
+        self.config = validate_config(config)
+        self.results = str(self.config["results"]).rstrip("/")
+        self.trials_path = str(self.config["trials"])
+        self.sessions_path = str(self.config["sessions"])
+        self.trials = read_sheet(self.workdir / self.trials_path, kind="trial", key="trial",
+                                 columns=TRIAL_COLUMNS, config_key="trials",
+                                 schema=_schema("trials.schema.yaml"))
+        self.sessions = read_sheet(self.workdir / self.sessions_path, kind="session",
+                                   key="session", columns=SESSION_COLUMNS,
+                                   config_key="sessions",
+                                   schema=_schema("sessions.schema.yaml"))
+        self._classify()
+        self._check_references()
+        self.compared_conditions = self._comparison_conditions()
+
+    @classmethod
+    def from_files(cls, configfiles: Sequence[str | os.PathLike] = (), *,
+                   workdir: str | os.PathLike = ".") -> "Study":
+        """The study ``snakemake --configfile A B`` in ``workdir`` would run."""
+        return cls(load_config(configfiles, workdir=workdir), workdir=workdir)
+
+    # ------------------------------------------------------------ classification
+
+    def _names(self, mask) -> list[str]:
+        return list(self.trials.index[mask])
+
+    def _classify(self) -> None:
+        fmt = self.trials["source_format"]
+        has_session = self.trials.index.map(lambda t: self.cell(t, "session") is not None)
+        self.synthetic = self._names(fmt == "synthetic")
+        self.oracle = self._names(fmt == "oracle")
+        self.imported = self._names(fmt.isin(IMPORTED_FORMATS))
+        # Through ingest -> segment -> views -> reconstruct: recordings, and synthetic
+        # trials that name a rig session.
+        self.front = self._names((fmt == "recording") | ((fmt == "synthetic") & has_session))
+        self.front_synthetic = [t for t in self.front if t in self.synthetic]
+        self.reconstructed = list(self.front)
+        analysed = set(self.imported) | set(self.oracle) | set(self.reconstructed)
+        self.analysed = [t for t in self.trials.index if t in analysed]
+        # Scored against a ground truth: oracle diagnostics and reconstructed synthetic trials.
+        validated = set(self.oracle) | set(self.front_synthetic)
+        self.validated = [t for t in self.trials.index if t in validated]
+        self.front_sessions = sorted({self.cell(t, "session") for t in self.front})
+        self.calibrated_sessions = sorted(set(self.front_sessions)
+                                          | set(self.config["calibrate_sessions"]))
+
+    def _check_references(self) -> None:
+        unknown = sorted({self.trials.loc[t, "source"] for t in self.oracle}
+                         - set(self.synthetic))
+        if unknown:
+            raise InputError(f"{self.trials_path}: oracle trials must name a synthetic trial "
+                             f"of the sheet in 'source'; unknown: {unknown}")
+        unknown = sorted(set(self.front_sessions) - set(self.sessions.index))
+        if unknown:
+            raise InputError(f"{self.trials_path}: trials name session(s) {unknown} that are "
+                             f"not in {self.sessions_path}")
+        listed = sorted(set(self.config["calibrate_sessions"]) - set(self.sessions.index))
+        if listed:
+            raise InputError(f"config calibrate_sessions: session(s) {listed} are not in "
+                             f"{self.sessions_path}")
+
+    def cell(self, trial: str, column: str, *, sheet: str = "trials"):
+        """A cell of a sheet, or None when the column is absent or the cell empty."""
+        table = self.trials if sheet == "trials" else self.sessions
+        if column not in table.columns:
+            return None
+        value = table.loc[trial, column]
+        return None if value is None or pd.isna(value) else value
+
+    def condition(self, trial: str) -> str:
+        return self.trials.loc[trial, "condition"]
+
+    def source_format(self, trial: str) -> str:
+        return self.trials.loc[trial, "source_format"]
+
+    # ----------------------------------------------------------------- paths
+
+    def path(self, relative: str) -> str:
+        """``relative`` inside the study's results folder (config ``results``)."""
+        return f"{self.results}/{relative}"
+
+    def in_study(self, path: str) -> str:
+        """A sheet path with ``{results}`` standing for the study's results folder."""
+        return path.replace("{results}", self.results)
+
+    def synthetic_source(self, trial: str) -> str:
+        """The synthetic trial whose ground truth ``trial`` (oracle or synthetic) is scored on."""
+        row = self.trials.loc[trial]
+        return row["source"] if row["source_format"] == "oracle" else trial
+
+    def is_synthetic(self, trial: str) -> bool:
+        """Whether a trial's data are synthetic (marked SYNTHETIC in its outputs)."""
+        return self.source_format(trial) in ("synthetic", "oracle")
+
+    def ground_truth(self, trial: str) -> str:
+        return self.path(f"synthetic/{self.synthetic_source(trial)}/gt.h5")
+
+    def rois_file(self, trial: str) -> Path:
+        """The sheet's ROI file, else ``resources/rois/<trial>.yaml``, else (synthetic and
+        oracle trials) the phantom's generated ROIs."""
+        return rois_file(trial, self.cell(trial, "rois"),
+                         synthetic_source=(self.synthetic_source(trial)
+                                           if self.is_synthetic(trial) else None),
+                         workdir=self.workdir, results=self.results)
+
+    def curation_input(self, trial: str) -> list[str]:
+        """The user's curation file; without one, the automatic suggestions where
+        ``auto_curation.apply`` is set; else none."""
+        edited = user_curation_file(trial, self.cell(trial, "curation"), workdir=self.workdir)
+        if edited:
+            return [str(edited)]
+        if self.config["auto_curation"]["apply"]:
+            return [self.path(f"trials/{trial}/curation_suggested.yaml")]
+        return []
+
+    def suggestion_views(self, trial: str) -> list[str]:
+        """views.h5 of the trial (or of an oracle trial's source) for the silhouette test."""
+        if trial in self.oracle:
+            trial = self.trials.loc[trial, "source"]
+        return [self.path(f"trials/{trial}/views.h5")] if trial in self.front else []
+
+    def source(self, trial: str) -> str:
+        """The sheet's ``source`` path of a trial (``{results}`` resolved)."""
+        return self.in_study(self.trials.loc[trial, "source"])
+
+    def recording_input(self, trial: str) -> str:
+        if self.source_format(trial) == "synthetic":
+            return self.path(f"synthetic/{trial}/recording")
+        return self.source(trial)
+
+    def session(self, trial: str) -> str | None:
+        return self.cell(trial, "session")
+
+    def trial_calibration(self, trial: str) -> str:
+        return self.path(f"sessions/{self.session(trial)}/calibration.h5")
+
+    def session_stills(self, session: str) -> str:
+        return self.in_study(self.sessions.loc[session, "calibration"])
+
+    def prompts(self, trial: str) -> list[str]:
+        value = self.cell(trial, "prompts")
+        return [] if value is None else [value]
+
+    # ----------------------------------------------------------- stage options
+
+    def synthetic_variant(self, trial: str) -> str:
+        """The rendered variant of a synthetic trial (config "auto": the condition's default)."""
+        from vessel4d.synthetic.deform import default_variant
+
+        variant = self.config["synthetic"]["variant"]
+        return default_variant(self.condition(trial)) if variant == "auto" else variant
+
+    def synthetic_fps(self, trial: str) -> float:
+        fps = self.cell(trial, "fps")
+        return float(fps) if fps is not None else DEFAULT_SYNTHETIC_FPS
+
+    def synthetic_options(self, trial: str) -> dict:
+        """SynthesisConfig fields of a synthetic trial: config section plus its sheet row."""
+        options = dict(self.config["synthetic"])
+        variant = options.pop("variant")
+        magnitude = self.cell(trial, "magnitude_mm")
+        return dict(options, condition=self.condition(trial),
+                    magnitude_mm=None if magnitude is None else float(magnitude),
+                    fps=self.synthetic_fps(trial),
+                    variant=None if variant == "auto" else variant)
+
+    def synthetic_magnitude(self, trial: str) -> float:
+        value = self.cell(trial, "magnitude_mm")
+        if value is None:
+            from vessel4d.synthetic.deform import DEFAULT_MAGNITUDE_MM
+
+            return DEFAULT_MAGNITUDE_MM[self.condition(trial)]
+        return float(value)
+
+    def ingest_options(self, trial: str) -> dict:
+        """ingest_recording keywords: config section plus the trial's trim times."""
+        options = dict(self.config["ingest"])
+        start, end = self.cell(trial, "start_s"), self.cell(trial, "end_s")
+        if self.source_format(trial) == "synthetic" and start is None:
+            # The generated lead-in (light off, then on) precedes ground-truth frame 0.
+            start = self.config["synthetic"]["lead_in_frames"] / self.synthetic_fps(trial)
+        options.update(start_s=float(start or 0.0),
+                       end_s=None if end is None else float(end))
+        fps = self.cell(trial, "fps")
+        if self.source_format(trial) == "recording" and fps is not None:
+            # The sheet's rate: what image folders need, and it overrides a video header.
+            options["fps"] = float(fps)
+        return options
+
+    def calibration_options(self, session: str) -> dict:
+        """calibrate_folder keywords: config section plus the session's sheet row."""
+        options = dict(
+            self.config["calibration"],
+            marker=self.cell(session, "marker", sheet="sessions"),
+            order_overrides=parse_order_overrides(
+                self.cell(session, "order_overrides", sheet="sessions"),
+                where=f"{self.sessions_path}: session {session}: order_overrides"))
+        accept = self.cell(session, "accept_implausible", sheet="sessions")
+        if accept is not None:
+            options["accept_implausible"] = accept == "yes"
+        return options
+
+    def segmentation_options(self, trial: str) -> dict:
+        """segment_frames keywords: backend (sheet or config) and its parameters."""
+        section = self.config["segmentation"]
+        backend = self.cell(trial, "segmentation") or section["backend"]
+        options = dict(backend=backend, flicker_threshold=section["flicker_threshold"])
+        if backend == "sam2":
+            return dict(options, **section["sam2"])
+        preset = section["threshold_preset"]
+        if preset == "auto":
+            # Synthetic trials: the preset follows the rendered variant.
+            benchtop = (self.source_format(trial) == "synthetic"
+                        and self.synthetic_variant(trial) == "benchtop")
+            preset = "uv-benchtop" if benchtop else "black-background"
+        return dict(options, threshold_preset=preset,
+                    threshold=dict(section["threshold"] or {}))
+
+    def reconstruction_options(self) -> dict:
+        """reconstruct_trial keywords: preset and overrides (config section)."""
+        section = self.config["reconstruction"]
+        return dict(preset=section["preset"], overrides=dict(section["overrides"] or {}))
+
+    def reconstruction_threads(self) -> int:
+        """Threads of one reconstruction job: the preset's torch thread count (None: 1)."""
+        from vessel4d.reconstruct.config import preset_config
+
+        section = self.config["reconstruction"]
+        return preset_config(section["preset"], section["overrides"] or {}).threads or 1
+
+    def import_options(self, trial: str) -> dict:
+        fps = self.cell(trial, "fps")
+        return dict(source_format=self.source_format(trial),
+                    mm_per_unit=float(self.trials.loc[trial, "mm_per_unit"]),
+                    fps=None if fps is None else float(fps))
+
+    def validation_source(self, trial: str) -> str:
+        """The source label of a validation row: the oracle, or our 4DGS reconstruction."""
+        return "oracle" if trial in self.oracle else "4dgs"
+
+    # -------------------------------------------------------- validation sweep
+
+    def validated_condition(self, trial: str) -> str:
+        return self.condition(self.synthetic_source(trial))
+
+    def sweep(self, trials: Sequence[str]) -> tuple[list[str], list[str]]:
+        """(pull trials by magnitude, bulk trials) among validated ``trials``."""
+        pulls = sorted((t for t in trials if self.validated_condition(t) == "pull"),
+                       key=lambda t: self.synthetic_magnitude(self.synthetic_source(t)))
+        return pulls, [t for t in trials if self.validated_condition(t) == "bulk"]
+
+    @property
+    def figure_sweep(self) -> tuple[list[str], list[str]]:
+        """(pulls, bulk) the validation figures show: our 4DGS reconstructions where the
+        study has a reconstructed bulk control and pull, else the oracle diagnostic."""
+        reconstructed = self.sweep([t for t in self.validated if t in self.front_synthetic])
+        return reconstructed if all(reconstructed) else self.sweep(self.oracle)
+
+    @property
+    def figure_trials(self) -> list[str]:
+        pulls, bulk = self.figure_sweep
+        return bulk[:1] + pulls
+
+    @property
+    def has_validation_figures(self) -> bool:
+        return all(self.figure_sweep)
+
+    @property
+    def has_pull_validation(self) -> bool:
+        """Whether the validation tables can be built (a validated pull trial)."""
+        return any(self.validated_condition(t) == "pull" for t in self.validated)
+
+    # ------------------------------------------------------------ comparison
+
+    def _in_validation_sweep(self, trial: str) -> bool:
+        return self.is_synthetic(trial) and self.condition(trial) in ("bulk", "pull")
+
+    def _comparison_conditions(self) -> list[str]:
+        wanted = self.config["comparison"]["conditions"]
+        if wanted == "auto":
+            wanted = list(dict.fromkeys(self.condition(t) for t in self.analysed
+                                        if not self._in_validation_sweep(t)))
+            return wanted if len(wanted) >= 2 else []
+        wanted = list(wanted)
+        present = {self.condition(t) for t in self.analysed}
+        absent = [c for c in wanted if c not in present]
+        if absent:
+            raise InputError(f"config comparison.conditions: no analysed trial of "
+                             f"{self.trials_path} has condition(s) {absent}; present: "
+                             f"{sorted(present)}")
+        if len(wanted) == 1:
+            raise InputError("config comparison.conditions: name at least two conditions "
+                             "(or none)")
+        return wanted
+
+    def replicates(self, trials: Sequence[str]) -> dict[str, str]:
+        """``{trial: replicate label}`` of the ``trials`` whose sheet row has one."""
+        labels = {t: self.cell(t, "replicate") for t in trials}
+        return {t: label for t, label in labels.items() if label is not None}
+
+    @property
+    def compared(self) -> list[str]:
+        """The analysed trials of the compared conditions (sheet order)."""
+        auto = self.config["comparison"]["conditions"] == "auto"
+        return [t for t in self.analysed
+                if not (auto and self._in_validation_sweep(t))
+                and self.condition(t) in self.compared_conditions]
+
+    # --------------------------------------------------------------- outputs
+
+    def all_outputs(self) -> list[str]:
+        """Every file the study's default target builds."""
+        p = self.path
+        each = lambda pattern, names: [p(pattern.format(t)) for t in names]  # noqa: E731
+        outputs = [
+            *each("trials/{}/summary.csv", self.analysed),
+            *each("trials/{}/metrics.csv", self.analysed),
+            *([p("study_summary.csv")] if self.analysed else []),
+            *each("synthetic/{}/gt.h5", self.synthetic),
+            *each("synthetic/{}/preview_views.png", self.synthetic),
+            *each("synthetic/{}/preview_deformation.png", self.synthetic),
+            *each("validation/{}.csv", self.validated),
+            *each("trials/{}/curation_suggested.yaml", self.analysed),
+            *each("trials/{}/paraview", self.analysed),
+            *each("trials/{}/clusters_t0.ply", self.analysed),
+            *([p("tables/auto_curation.csv")] if self.validated else []),
+            *([p(f"tables/{s}.csv") for s in VALIDATION_TABLES]
+              if self.has_pull_validation else []),
+            *([p(f"figures/{n}.png") for n in VALIDATION_FIGURES]
+              if self.has_validation_figures else []),
+            *([p(f"tables/{n}") for n in CONDITION_TABLES] if self.compared else []),
+            *([p(f"figures/{n}.png") for n in CONDITION_FIGURES] if self.compared else []),
+            *[p(f"videos/{t}_{kind}.mp4") for t in self.analysed
+              for kind in ("displacement", "stress")],
+            *[p(f"sessions/{s}/{name}") for s in self.calibrated_sessions
+              for name in ("calibration.h5", "corners.png", "rig.png")],
+            *each("trials/{}/views.h5", self.front),
+            *each("trials/{}/mask_coverage.png", self.front),
+            *each("trials/{}/reconstruction/preview.png", self.reconstructed),
+            *each("validation/{}_front.csv", self.front_synthetic),
+        ]
+        return outputs
 
 
 def trial_files(trial: str, *, workdir: str | os.PathLike = ".",
-                configfile: str | os.PathLike = "config/config.yaml") -> TrialFiles:
+                configfile: str | os.PathLike = DEFAULT_CONFIG) -> TrialFiles:
     """Resolve a trial's paths from the workflow's config and trial sheet.
 
     Parameters
@@ -126,41 +667,22 @@ def trial_files(trial: str, *, workdir: str | os.PathLike = ".",
         The workflow directory; relative paths in the config and sheet are resolved
         against it, as Snakemake does.
     configfile : path-like, optional
-        The study config (relative to ``workdir``), whose ``trials`` key names the sheet.
+        The study config (relative to ``workdir``), merged over ``config/config.yaml``.
 
     Raises
     ------
     InputError
-        Missing config or sheet, or a trial the sheet does not list.
+        Missing or invalid config or sheets, or a trial the sheet does not list.
     """
     workdir = Path(workdir).resolve()
-    config_path = workdir / configfile
-    if not config_path.is_file():
-        raise InputError(f"{config_path}: config file not found (pass --configfile)")
-    # As Snakemake does: the workflow's own config/config.yaml, overridden by --configfile.
-    config: dict = {}
-    for path in dict.fromkeys([workdir / "config" / "config.yaml", config_path]):
-        if path.is_file():
-            with open(path, encoding="utf-8") as fh:
-                loaded = yaml.safe_load(fh) or {}
-            if not isinstance(loaded, dict):
-                raise InputError(f"{path}: expected a YAML mapping of config keys")
-            config.update(loaded)
-    sheet_path = workdir / str(config.get("trials", "config/trials.tsv"))
-    sheet = _read_sheet(sheet_path)
-    if trial not in sheet.index:
-        raise InputError(f"{sheet_path}: no trial {trial!r}; trials: {', '.join(sheet.index)}")
-    row = sheet.loc[trial]
-    curation = row.get("curation", "") or default_curation_path(trial)
-    synthetic = None
-    if row.get("source_format") in ("synthetic", "oracle"):
-        synthetic = row["source"] if row["source_format"] == "oracle" else trial
-    rois_cell = row.get("rois", "")
-    results = str(config.get("results", "results"))
-    rois = rois_file(trial, rois_cell, synthetic_source=synthetic, workdir=workdir,
-                     results=results)
+    study = Study.from_files([configfile], workdir=workdir)
+    if trial not in study.trials.index:
+        raise InputError(f"{workdir / study.trials_path}: no trial {trial!r}; trials: "
+                         f"{', '.join(study.trials.index)}")
+    curation = study.cell(trial, "curation") or default_curation_path(trial)
+    rois_cell = study.cell(trial, "rois")
     rois_target = Path(rois_cell) if rois_cell else default_rois_path(trial)
     return TrialFiles(trial=trial, workdir=workdir,
-                      trial_dir=workdir / results / "trials" / trial,
-                      curation=workdir / curation, rois=workdir / rois,
+                      trial_dir=workdir / study.results / "trials" / trial,
+                      curation=workdir / curation, rois=workdir / study.rois_file(trial),
                       rois_target=workdir / rois_target)

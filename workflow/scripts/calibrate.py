@@ -7,8 +7,6 @@ run_snakemake_stage(
     calibrate_folder,
     snakemake.input.images,
     snakemake.output.calibration,
-    corners_figure=snakemake.output.corners,
-    rig_figure=snakemake.output.rig,
     report_csv=snakemake.output.cameras,
     progress=False,
     **snakemake.params.options,

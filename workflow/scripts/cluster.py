@@ -1,10 +1,10 @@
 """Snakemake adapter: filter and cluster primitives (vessel4d.stages.cluster_trajectories)."""
-from vessel4d import stages
 from vessel4d.runner import run_snakemake_stage
+from vessel4d.stages.graph import cluster_trajectories
 
 run_snakemake_stage(
     snakemake,
-    stages.cluster_trajectories,
+    cluster_trajectories,
     snakemake.input.trajectories,
     snakemake.output.clusters,
     **snakemake.params.options,

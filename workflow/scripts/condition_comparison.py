@@ -1,12 +1,12 @@
 """Snakemake adapter: condition-level comparison (vessel4d.stages.condition_comparison)."""
 from pathlib import Path
 
-from vessel4d import stages
 from vessel4d.runner import run_snakemake_stage
+from vessel4d.stages.report import condition_comparison
 
 run_snakemake_stage(
     snakemake,
-    stages.condition_comparison,
+    condition_comparison,
     snakemake.input.study,
     list(snakemake.input.metrics),
     list(snakemake.params.trials),

@@ -1,10 +1,10 @@
 """Snakemake adapter: cross-condition metrics (vessel4d.stages.cross_condition_metrics)."""
-from vessel4d import stages
 from vessel4d.runner import run_snakemake_stage
+from vessel4d.stages.validate import cross_condition_metrics
 
 run_snakemake_stage(
     snakemake,
-    stages.cross_condition_metrics,
+    cross_condition_metrics,
     list(snakemake.input.tracks),
     list(snakemake.input.gts),
     snakemake.params.labels,

@@ -1,10 +1,10 @@
 """Snakemake adapter: import an export (vessel4d.stages.import_trajectories)."""
-from vessel4d import stages
 from vessel4d.runner import run_snakemake_stage
+from vessel4d.stages.trajectories import import_trajectories
 
 run_snakemake_stage(
     snakemake,
-    stages.import_trajectories,
+    import_trajectories,
     snakemake.input.source,
     snakemake.output.trajectories,
     **snakemake.params.options,

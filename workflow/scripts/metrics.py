@@ -1,10 +1,10 @@
 """Snakemake adapter: stress proxy and ROI metrics (vessel4d.stages.compute_metrics)."""
-from vessel4d import stages
 from vessel4d.runner import run_snakemake_stage
+from vessel4d.stages.metrics import compute_metrics
 
 run_snakemake_stage(
     snakemake,
-    stages.compute_metrics,
+    compute_metrics,
     snakemake.input.tracks,
     snakemake.input.rois,
     snakemake.output.metrics,

@@ -1,10 +1,10 @@
 """Snakemake adapter: oracle diagnostic source (vessel4d.stages.oracle_source)."""
-from vessel4d import stages
 from vessel4d.runner import run_snakemake_stage
+from vessel4d.stages.oracle import oracle_source
 
 run_snakemake_stage(
     snakemake,
-    stages.oracle_source,
+    oracle_source,
     snakemake.input.gt,
     snakemake.output.trajectories,
     **snakemake.params.options,

@@ -12,7 +12,7 @@ run_snakemake_stage(
     keep_checkpoint=False,
     log_csv=snakemake.output.log_csv,
     psnr_csv=snakemake.output.psnr_csv,
-    preview_png=snakemake.output.preview_png,
+    preview=snakemake.output.preview,
     progress=False,
     **snakemake.params.options,
 )

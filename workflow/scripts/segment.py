@@ -10,7 +10,6 @@ run_snakemake_stage(
     snakemake.output.masks,
     prompts=prompts[0] if prompts else None,
     report_csv=snakemake.output.coverage_csv,
-    report_figure=snakemake.output.coverage,
     progress=False,
     **snakemake.params.options,
 )

@@ -1,10 +1,10 @@
 """Snakemake adapter: automatic curation suggestions (vessel4d.stages.suggest_curation)."""
-from vessel4d import stages
 from vessel4d.runner import run_snakemake_stage
+from vessel4d.stages.curation import suggest_curation
 
 run_snakemake_stage(
     snakemake,
-    stages.suggest_curation,
+    suggest_curation,
     snakemake.input.graph,
     snakemake.input.trajectories,
     snakemake.output.suggestions,

@@ -1,10 +1,10 @@
 """Snakemake adapter: validate a trial against ground truth (vessel4d.stages.validate_trial)."""
-from vessel4d import stages
 from vessel4d.runner import run_snakemake_stage
+from vessel4d.stages.validate import validate_trial
 
 run_snakemake_stage(
     snakemake,
-    stages.validate_trial,
+    validate_trial,
     snakemake.input.tracks,
     snakemake.input.metrics,
     snakemake.input.gt,

@@ -1,12 +1,12 @@
 """Snakemake adapter: validation figures (vessel4d.stages.validation_figures)."""
 from pathlib import Path
 
-from vessel4d import stages
 from vessel4d.runner import run_snakemake_stage
+from vessel4d.stages.report import validation_figures
 
 run_snakemake_stage(
     snakemake,
-    stages.validation_figures,
+    validation_figures,
     list(snakemake.input.metrics),
     list(snakemake.input.gts),
     list(snakemake.input.rois),

@@ -1,27 +1,35 @@
-"""Calibration report: corner figure, rig figure and per-camera CSV.
+"""Calibration figures: the corner figure (``corners.png``) and the rig figure (``rig.png``).
+
+:func:`calibration_figures` draws both from ``calibration.h5`` and the calibration
+stills, in a workflow job of its own (the ``calibration_report`` rule): the calibrate
+stage writes the artifact and the per-camera CSV (:mod:`vessel4d.calibrate.table`)
+but imports no plotting code, so editing a figure reruns no calibration.
+:func:`session_figures` draws the same figures from an in-memory
+:class:`~vessel4d.calibrate.stage.SessionCalibration`, through the same datasets.
 
 Figures use the Agg backend and the deterministic PNG writer of
-:mod:`vessel4d.plotting`; the CSV is written atomically through
-:func:`vessel4d.io.atomic_path`.
+:mod:`vessel4d.plotting`.
 """
 
 from __future__ import annotations
 
-import csv
+import json
 import math
 import os
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
+from vessel4d.calibrate.table import CSV_COLUMNS, cameras_markdown, write_report_csv
 from vessel4d.plotting import pyplot, save_png
 
-__all__ = ["CSV_COLUMNS", "cameras_markdown", "plot_corners", "plot_rig", "write_report_csv"]
+# The table helpers lived here before the figures and the CSV were split; still
+# importable from this module.
+__all__ = ["CSV_COLUMNS", "calibration_figures", "cameras_markdown", "plot_corners",
+           "plot_rig", "session_figures", "write_report_csv"]
 
-CSV_COLUMNS = ("camera", "rms_px", "center_x_mm", "center_y_mm", "center_z_mm",
-               "distance_to_board_origin_mm", "corner_order", "order_source", "n_views",
-               "detector", "marker", "marker_distance_squares", "first_square_seen",
-               "problems")
 _DPI = 150
 _MARK = "#00e0ff"
 _IGNORED = "#ff8000"
@@ -220,49 +228,165 @@ def plot_rig(
     plt.close(fig)
 
 
-def write_report_csv(path: str | os.PathLike, rows: Sequence[Mapping[str, object]]) -> None:
-    """Per-camera calibration table (columns :data:`CSV_COLUMNS`), written atomically.
+CORNERS_TITLE = ("Calibration: detected (o), reprojected (+), first corner (square),\n"
+                 "orientation mark (cyan outline) and the board corner it marks (star)")
+RIG_TITLE = "Calibrated rig (world = board at reference pose, mm)"
+
+
+@dataclass(frozen=True)
+class _Outline:
+    """A stored blob outline (what :func:`plot_corners` reads of a MarkerBlob)."""
+
+    contour: np.ndarray
+
+
+@dataclass(frozen=True)
+class _Mark:
+    """A stored mark (what :func:`plot_corners` reads of a MarkerFinding)."""
+
+    blobs: tuple
+    ignored: tuple
+    centroid_uv: np.ndarray
+    corner_uv: np.ndarray
+
+
+def _marks(data: Mapping[str, np.ndarray], n_cameras: int) -> list[_Mark] | None:
+    """Per camera the mark and rival blobs stored in ``calibration.h5`` (None: no mark).
+
+    A camera without a mark has no outlines and a NaN centroid, which
+    :func:`plot_corners` draws exactly like a camera without a mark search.
+    """
+    if "marker/centroid_uv" not in data:
+        return None
+    blobs: list[list] = [[] for _ in range(n_cameras)]
+    ignored: list[list] = [[] for _ in range(n_cameras)]
+    if "marker/outline_camera" in data:
+        points = np.asarray(data["marker/outline_uv"], dtype=np.float64)
+        ends = np.cumsum(np.asarray(data["marker/outline_points"], dtype=np.int64))
+        for camera, chosen, start, stop in zip(data["marker/outline_camera"],
+                                               data["marker/outline_chosen"],
+                                               np.concatenate([[0], ends[:-1]]), ends):
+            (blobs if chosen else ignored)[int(camera)].append(_Outline(points[start:stop]))
+    return [_Mark(tuple(blobs[c]), tuple(ignored[c]),
+                  np.asarray(data["marker/centroid_uv"][c], dtype=np.float64),
+                  np.asarray(data["marker/corner_uv"][c], dtype=np.float64))
+            for c in range(n_cameras)]
+
+
+def _draw(data: Mapping[str, np.ndarray], attrs: Mapping[str, object],
+          reference_images: Sequence[np.ndarray], *, corners_figure=None, rig_figure=None,
+          synthetic: bool = False) -> None:
+    """Both figures from the datasets and root attributes of ``calibration.h5``."""
+    names = [str(n) for n in data["camera_names"]]
+    prefix = "SYNTHETIC: " if synthetic else ""
+    problems = json.loads(str(attrs.get("plausibility", "[]")))
+    flagged = sorted({n for p in problems for n in p["cameras"]})
+    if corners_figure is not None:
+        detectors = data.get("detector", ["?"] * len(names))
+        labels = [f"{r:.3f} px, {d}\n{o} ({s})"
+                  for r, o, s, d in zip(data["rms_px"], data["corner_order"],
+                                        data["order_source"], detectors)]
+        plot_corners(reference_images, names, np.asarray(data["corners/detected"]),
+                     np.asarray(data["corners/reprojected"]), corners_figure,
+                     markers=_marks(data, len(names)), labels=labels, flagged=flagged,
+                     title=prefix + CORNERS_TITLE)
+    if rig_figure is not None:
+        # Half sides of the squared area, as Board.half_extent_mm of the stored board.
+        board = json.loads(str(attrs["board"]))
+        half = 0.5 * float(board["square_mm"]) * np.asarray(board["squares"], dtype=np.float64)
+        outline = np.array([[-half[0], -half[1], 0], [half[0], -half[1], 0],
+                            [half[0], half[1], 0], [-half[0], half[1], 0]])
+        plot_rig(np.asarray(data["K"]), np.asarray(data["R_cam_world"]),
+                 np.asarray(data["t_cam_world"]), np.asarray(data["image_size"]), names,
+                 np.asarray(data["board/corners"]), rig_figure, board_outline=outline,
+                 flagged=flagged, title=prefix + RIG_TITLE)
+
+
+def session_figures(result, reference_images: Sequence[np.ndarray], *, corners_figure=None,
+                    rig_figure=None, synthetic: bool = False) -> None:
+    """The corner and rig figures of an in-memory calibration.
+
+    Drawn from the datasets :func:`~vessel4d.calibrate.stage.calibration_datasets`
+    makes of it, so they are the figures :func:`calibration_figures` draws from the
+    ``calibration.h5`` of the same calibration.
 
     Parameters
     ----------
-    path : path-like
-    rows : sequence of mapping
-        One mapping per camera with the keys of :data:`CSV_COLUMNS`; floats are
-        written with 6 decimals so the file is deterministic.
+    result : SessionCalibration
+        From :func:`~vessel4d.calibrate.stage.calibrate_views`.
+    reference_images : sequence (C) of ndarray, shape (H, W, 3), uint8
+        The reference view of every camera, in ``result.names`` order.
+    corners_figure, rig_figure : path-like or None
+        Output PNGs; None skips one.
+    synthetic : bool
+        Prefix the titles with ``SYNTHETIC:``.
     """
-    from vessel4d.io import atomic_path
+    from vessel4d.calibrate.stage import calibration_attrs, calibration_datasets
 
-    with atomic_path(path) as tmp:
-        with open(tmp, "w", newline="", encoding="utf-8") as fh:
-            writer = csv.writer(fh, lineterminator="\n")
-            writer.writerow(CSV_COLUMNS)
-            for row in rows:
-                writer.writerow([f"{row[k]:.6f}" if isinstance(row[k], float) else row[k]
-                                 for k in CSV_COLUMNS])
+    _draw(calibration_datasets(result), calibration_attrs(result), reference_images,
+          corners_figure=corners_figure, rig_figure=rig_figure, synthetic=synthetic)
 
 
-def cameras_markdown(rows: Sequence[Mapping[str, object]]) -> str:
-    """The per-camera rows as a Markdown table (for the documentation).
+def calibration_figures(calibration: str | os.PathLike,
+                        images: str | os.PathLike | Mapping[str, str | os.PathLike], *,
+                        corners_figure: str | os.PathLike | None = None,
+                        rig_figure: str | os.PathLike | None = None,
+                        synthetic: bool | None = None) -> None:
+    """Draw ``corners.png`` and ``rig.png`` of a calibration from its files.
 
     Parameters
     ----------
-    rows : sequence of mapping
-        As for :func:`write_report_csv`.
+    calibration : path-like
+        ``calibration.h5`` written by :func:`~vessel4d.calibrate.stage.calibrate_session`.
+        Format 1.2 stores the outlines of the mark and of its rivals; an older file
+        draws the mark's centroid and corner only.
+    images : path-like or mapping camera name -> path-like
+        The calibration inputs it was solved from: a session folder (as for
+        :func:`~vessel4d.calibrate.stage.calibrate_folder`) or the per-camera
+        mapping given to :func:`~vessel4d.calibrate.stage.calibrate_session`. Only
+        the reference view (the first still) of every camera is read.
+    corners_figure, rig_figure : path-like, optional
+        Output PNGs; None skips one.
+    synthetic : bool, optional
+        Prefix the titles with ``SYNTHETIC:``; None: the session folder's
+        ``metadata.yaml`` flag (False for a mapping), as the stage decides.
 
-    Returns
-    -------
-    str
-        Header, separator and one line per camera, newline-terminated.
+    Raises
+    ------
+    InputError
+        A camera of the calibration missing from ``images``, or inputs whose content
+        differs from the ones the calibration was solved from.
     """
-    header = ("| camera | detector | mark (squares from its corner) | order (source) | "
-              "first square seen | RMS (px) | centre x, y, z (mm) | distance (mm) |")
-    lines = [header, "|" + "---|" * 8]
-    for r in rows:
-        mark = r["marker"] if r["marker"] != "found" else \
-            f"found ({float(r['marker_distance_squares']):.2f})"
-        lines.append(
-            f"| {r['camera']} | {r['detector']} | {mark} | {r['corner_order']} "
-            f"({r['order_source']}) | {r['first_square_seen']} | {float(r['rms_px']):.3f} | "
-            f"{float(r['center_x_mm']):.1f}, {float(r['center_y_mm']):.1f}, "
-            f"{float(r['center_z_mm']):.1f} | {float(r['distance_to_board_origin_mm']):.1f} |")
-    return "\n".join(lines) + "\n"
+    from vessel4d.errors import InputError
+    from vessel4d.io import read_artifact, sha256_path
+    from vessel4d.io.stills import camera_sources, folder_metadata, read_stills
+
+    if corners_figure is None and rig_figure is None:
+        return
+    art = read_artifact(calibration, "calibration")
+    names = [str(n) for n in art["camera_names"]]
+    if isinstance(images, Mapping):
+        sources = {str(k): Path(v) for k, v in images.items()}
+        synthetic = bool(synthetic)
+    else:
+        sources = camera_sources(images)
+        if synthetic is None:
+            synthetic = bool(folder_metadata(images).get("synthetic", False))
+    missing = [n for n in names if n not in sources]
+    if missing:
+        raise InputError(f"{calibration}: cameras {missing} have no calibration input in "
+                         f"{images} (it has {sorted(sources)})")
+    reference = []
+    for name in names:
+        recorded = art.inputs.get(f"images/{name}")
+        # The figure shows the stills under the calibration's corners: they must be the
+        # very inputs it was solved from.
+        if recorded is not None and sha256_path(sources[name]) != recorded:
+            raise InputError(f"{sources[name]}: not the calibration input of camera {name} "
+                             f"that {calibration} was solved from (its content differs)")
+        if corners_figure is not None:
+            stills = read_stills(sources[name], camera=name,
+                                 video_stride=int(art.params.get("video_stride", 20)))
+            reference.append(stills[0][1])
+    _draw(art.data, art.attrs, reference, corners_figure=corners_figure,
+          rig_figure=rig_figure, synthetic=synthetic)

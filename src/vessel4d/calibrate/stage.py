@@ -1,10 +1,14 @@
-"""The calibrate stage: board views of every camera -> ``calibration.h5`` + report.
+"""The calibrate stage: board views of every camera -> ``calibration.h5`` + ``cameras.csv``.
 
 Per camera the reference view is detected, its mark searched for and its order
 resolved; the colour of the board's first square is inferred from the marked (or
 overridden) views of the whole rig, since the board is the same in every view; after
 solving, :func:`~vessel4d.calibrate.plausibility.check_rig` rejects a physically
 impossible rig unless it is accepted explicitly.
+
+The stage draws no figure: ``calibration.h5`` holds what the corner and rig figures
+show (corners, mark outlines, orders, flagged cameras, the cameras), and
+:func:`vessel4d.calibrate.report.calibration_figures` draws them from it and the stills.
 """
 
 from __future__ import annotations
@@ -40,10 +44,12 @@ from vessel4d.calibrate.solve import (
     rms_per_camera,
     rms_per_view,
 )
+from vessel4d.calibrate.table import write_report_csv
 from vessel4d.errors import InputError
 
 __all__ = ["ImplausibleRigError", "SessionCalibration", "calibrate_folder",
-           "calibrate_session", "calibrate_views", "camera_rows", "write_report"]
+           "calibrate_session", "calibrate_views", "calibration_attrs", "calibration_datasets",
+           "camera_rows"]
 
 log = logging.getLogger("vessel4d")
 
@@ -373,13 +379,13 @@ def calibrate_session(
     images: Mapping[str, str | os.PathLike],
     out: str | os.PathLike,
     *,
-    inner_corners: tuple[int, int] = (7, 5),
-    square_mm: float = 7.74375,
+    inner_corners: tuple[int, int] = Board.inner_corners,
+    square_mm: float = Board.square_mm,
     first_square: str = "auto",
     marker: str | None = None,
-    marker_corner: str = "first",
-    board_type: str = "chessboard",
-    aruco_dictionary: str = "DICT_4X4_50",
+    marker_corner: str = Board.marker_corner,
+    board_type: str = Board.kind,
+    aruco_dictionary: str = Board.aruco_dictionary,
     aruco_marker_mm: float | None = None,
     order_overrides: Mapping[str, str] | None = None,
     intrinsics: str = "auto",
@@ -389,10 +395,7 @@ def calibrate_session(
     accept_implausible: bool = False,
     min_camera_separation_mm: float = MIN_SEPARATION_MM,
     video_stride: int = 20,
-    corners_figure: str | os.PathLike | None = None,
-    rig_figure: str | os.PathLike | None = None,
     report_csv: str | os.PathLike | None = None,
-    synthetic: bool = False,
     progress: bool = True,
 ) -> Path:
     """Calibrate one rig session from calibration images and write ``calibration.h5``.
@@ -441,10 +444,10 @@ def calibrate_session(
         Closest two camera centres may be, mm.
     video_stride : int
         Frame step for video inputs.
-    corners_figure, rig_figure, report_csv : path-like, optional
-        Report outputs (PNG, PNG, CSV); skipped when None.
-    synthetic : bool
-        Prefix figure titles with ``SYNTHETIC:``.
+    report_csv : path-like, optional
+        Per-camera table (``cameras.csv``, :mod:`vessel4d.calibrate.table`); skipped
+        when None. The figures are drawn from ``out`` by
+        :func:`vessel4d.calibrate.report.calibration_figures`.
     progress : bool
         Show progress bars.
 
@@ -477,13 +480,8 @@ def calibrate_session(
                              accept_implausible=accept_implausible,
                              min_camera_separation_mm=min_camera_separation_mm, labels=labels,
                              progress=progress)
-    board = result.board
-    cal = result.calibration
-    obj = board.object_points()
-    detected = np.stack([p[0] for p in result.image_points])
-    reprojected = result.reprojected()
     params = {
-        "inner_corners": list(board.inner_corners), "square_mm": board.square_mm,
+        "inner_corners": list(result.board.inner_corners), "square_mm": result.board.square_mm,
         "first_square": first_square, "marker": marker, "marker_corner": marker_corner,
         "board_type": board_type, "aruco_dictionary": aruco_dictionary,
         "aruco_marker_mm": aruco_marker_mm,
@@ -494,89 +492,92 @@ def calibrate_session(
         "min_camera_separation_mm": float(min_camera_separation_mm),
         "video_stride": int(video_stride),
     }
-    write_artifact(
-        out, "calibration",
-        {
-            "camera_names": list(result.names),
-            "K": cal.K,
-            "dist": cal.dist,
-            "R_cam_world": cal.R_cam_world,
-            "t_cam_world": cal.t_cam_world,
-            "image_size": result.image_size,
-            "rms_px": result.rms_px,
-            "n_views": [len(p) for p in result.image_points],
-            "intrinsics_group": cal.group,
-            "corner_order": [o.order for o in result.orders],
-            "order_source": [o.source for o in result.orders],
-            "board/corners": obj,
-            "corners/detected": detected,
-            "corners/reprojected": reprojected,
-            "detector": [d[0] for d in result.view_detectors],
-            "marker/centroid_uv": np.stack([o.marker_uv for o in result.orders]),
-            "marker/corner_uv": np.stack([_marker_corner_uv(o) for o in result.orders]),
-            "views/camera": np.concatenate([[c] * len(v) for c, v in
-                                            enumerate(result.view_labels)]).astype(np.int32),
-            "views/label": [lab for v in result.view_labels for lab in v],
-            "views/detector": [d for v in result.view_detectors for d in v],
-            "views/rms_px": np.concatenate(result.view_rms_px),
-        },
-        params=params,
-        inputs={f"images/{name}": source for name, source in images.items()},
-        attrs={"board": board.to_json(), "intrinsics_mode": cal.mode,
-               "distortion_model": cal.distortion, "refined": bool(refine),
-               "first_square_source": result.first_square_source,
-               "plausibility": json.dumps([p.as_dict() for p in result.problems],
-                                          sort_keys=True)},
-    )
-    write_report(result, [views[n][0] for n in result.names], corners_figure=corners_figure,
-                 rig_figure=rig_figure, report_csv=report_csv, synthetic=synthetic)
+    write_artifact(out, "calibration", calibration_datasets(result), params=params,
+                   inputs={f"images/{name}": source for name, source in images.items()},
+                   attrs=calibration_attrs(result))
+    if report_csv is not None:
+        write_report_csv(report_csv, camera_rows(result))
     return Path(out)
 
 
-def write_report(
-    result: SessionCalibration,
-    reference_images: Sequence[np.ndarray],
-    *,
-    corners_figure=None,
-    rig_figure=None,
-    report_csv=None,
-    synthetic: bool = False,
-) -> None:
-    """Write the corner figure, rig figure and per-camera CSV of a calibration.
+def calibration_datasets(result: SessionCalibration) -> dict[str, object]:
+    """The datasets of ``calibration.h5`` (format ``calibration``) of a calibration.
 
     Parameters
     ----------
     result : SessionCalibration
-    reference_images : sequence (C) of ndarray, shape (H, W, 3), uint8
-    corners_figure, rig_figure, report_csv : path-like or None
-        Outputs; None skips one.
-    synthetic : bool
-        Prefix figure titles with ``SYNTHETIC:``.
-    """
-    from vessel4d.calibrate import report
 
+    Returns
+    -------
+    dict
+        Dataset name -> array (or list of str), as
+        :func:`~vessel4d.io.write_artifact` takes them. Besides the cameras, what
+        the corner figure shows: reference-view corners (detected, reprojected), the
+        detector, order and its source, and with a marker search the mark's centroid
+        and corner and the outlines of its blobs and of the rival blobs
+        (``marker/outline_*``: one row per outline, its points consecutive in
+        ``marker/outline_uv``; per camera the mark's blobs first).
+    """
     cal = result.calibration
-    prefix = "SYNTHETIC: " if synthetic else ""
-    flagged = sorted({n for p in result.problems for n in p.cameras})
-    if corners_figure is not None:
-        labels = [f"{r:.3f} px, {d[0]}\n{o.order} ({o.source})"
-                  for r, o, d in zip(result.rms_px, result.orders, result.view_detectors)]
-        report.plot_corners(
-            reference_images, result.names, np.stack([p[0] for p in result.image_points]),
-            result.reprojected(), corners_figure, markers=[o.marker for o in result.orders],
-            labels=labels, flagged=flagged,
-            title=prefix + "Calibration: detected (o), reprojected (+), first corner (square),\n"
-                           "orientation mark (cyan outline) and the board corner it marks (star)")
-    if rig_figure is not None:
-        half = result.board.half_extent_mm()
-        outline = np.array([[-half[0], -half[1], 0], [half[0], -half[1], 0],
-                            [half[0], half[1], 0], [-half[0], half[1], 0]])
-        report.plot_rig(cal.K, cal.R_cam_world, cal.t_cam_world, result.image_size,
-                        result.names, result.board.object_points(), rig_figure,
-                        board_outline=outline, flagged=flagged,
-                        title=prefix + "Calibrated rig (world = board at reference pose, mm)")
-    if report_csv is not None:
-        report.write_report_csv(report_csv, camera_rows(result))
+    data = {
+        "camera_names": list(result.names),
+        "K": cal.K,
+        "dist": cal.dist,
+        "R_cam_world": cal.R_cam_world,
+        "t_cam_world": cal.t_cam_world,
+        "image_size": result.image_size,
+        "rms_px": result.rms_px,
+        "n_views": [len(p) for p in result.image_points],
+        "intrinsics_group": cal.group,
+        "corner_order": [o.order for o in result.orders],
+        "order_source": [o.source for o in result.orders],
+        "board/corners": result.board.object_points(),
+        "corners/detected": np.stack([p[0] for p in result.image_points]),
+        "corners/reprojected": result.reprojected(),
+        "detector": [d[0] for d in result.view_detectors],
+        "marker/centroid_uv": np.stack([o.marker_uv for o in result.orders]),
+        "marker/corner_uv": np.stack([_marker_corner_uv(o) for o in result.orders]),
+        "views/camera": np.concatenate([[c] * len(v) for c, v in
+                                        enumerate(result.view_labels)]).astype(np.int32),
+        "views/label": [lab for v in result.view_labels for lab in v],
+        "views/detector": [d for v in result.view_detectors for d in v],
+        "views/rms_px": np.concatenate(result.view_rms_px),
+    }
+    if any(o.marker is not None for o in result.orders):
+        outlines = [(c, chosen, np.asarray(blob.contour, dtype=np.float64).reshape(-1, 2))
+                    for c, o in enumerate(result.orders) if o.marker is not None
+                    for chosen, group in ((True, o.marker.blobs), (False, o.marker.ignored))
+                    for blob in group]
+        data.update({
+            "marker/outline_camera": np.array([c for c, _, _ in outlines], dtype=np.int32),
+            "marker/outline_chosen": np.array([k for _, k, _ in outlines], dtype=bool),
+            "marker/outline_points": np.array([len(p) for _, _, p in outlines],
+                                              dtype=np.int32),
+            "marker/outline_uv": (np.concatenate([p for _, _, p in outlines]) if outlines
+                                  else np.zeros((0, 2))),
+        })
+    return data
+
+
+def calibration_attrs(result: SessionCalibration) -> dict[str, object]:
+    """The root attributes of ``calibration.h5`` of a calibration (besides the common ones).
+
+    Parameters
+    ----------
+    result : SessionCalibration
+
+    Returns
+    -------
+    dict
+        ``board`` (JSON), ``intrinsics_mode``, ``distortion_model``, ``refined``,
+        ``first_square_source`` and ``plausibility`` (JSON list of the accepted
+        problems, whose cameras the figures flag).
+    """
+    cal = result.calibration
+    return {"board": result.board.to_json(), "intrinsics_mode": cal.mode,
+            "distortion_model": cal.distortion, "refined": bool(result.refined),
+            "first_square_source": result.first_square_source,
+            "plausibility": json.dumps([p.as_dict() for p in result.problems], sort_keys=True)}
 
 
 def camera_rows(result: SessionCalibration) -> list[dict]:
@@ -622,15 +623,12 @@ def calibrate_folder(folder: str | os.PathLike, out: str | os.PathLike, **option
     out : path-like
         Output ``calibration.h5``.
     **options
-        Keywords of :func:`calibrate_session`. ``synthetic`` defaults to the
-        folder's ``metadata.yaml`` flag (the synthetic generator sets it), so the
-        figures of rendered stills say SYNTHETIC.
+        Keywords of :func:`calibrate_session`.
 
     Returns
     -------
     pathlib.Path
     """
-    from vessel4d.io.stills import camera_sources, folder_metadata
+    from vessel4d.io.stills import camera_sources
 
-    options.setdefault("synthetic", bool(folder_metadata(folder).get("synthetic", False)))
     return calibrate_session(camera_sources(folder), out, **options)

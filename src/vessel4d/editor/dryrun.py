@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import subprocess
 import sys
@@ -68,6 +69,10 @@ def dry_run(workdir: str | os.PathLike, configfile: str | os.PathLike, *,
     """
     cmd = command(configfile)
     shown = "snakemake -n --quiet rules --configfile " + str(configfile)
+    if importlib.util.find_spec("snakemake") is None:
+        # Snakemake is the optional `workflow` extra: without it there is nothing to ask.
+        return DryRun(False, "Snakemake is not installed here (pip install -e \".[workflow]\"),"
+                             " so the jobs of the next run cannot be listed")
     try:
         done = subprocess.run(cmd, cwd=Path(workdir), capture_output=True, text=True,
                               timeout=timeout_s)

@@ -5,25 +5,24 @@ construction", "Manual curation and topology locking" and "Spatial coherence
 filtering", on arrays only (numpy, scipy, scikit-learn; no file access).
 """
 
-from vessel4d.graph.clustering import cluster_primitives, dbscan_within_groups, kmeans_color_groups
-from vessel4d.graph.coherence import spatial_coherence_filter
-from vessel4d.graph.curation import Curation, CurationResult, apply_curation
-from vessel4d.graph.delaunay import EdgePruning, delaunay_candidates, delaunay_edges, prune_edges
-from vessel4d.graph.filtering import filter_primitives
-from vessel4d.graph.tracking import track_clusters
+from vessel4d.lazy import lazy_exports
 
-__all__ = [
-    "Curation",
-    "CurationResult",
-    "EdgePruning",
-    "apply_curation",
-    "cluster_primitives",
-    "dbscan_within_groups",
-    "delaunay_candidates",
-    "delaunay_edges",
-    "filter_primitives",
-    "kmeans_color_groups",
-    "prune_edges",
-    "spatial_coherence_filter",
-    "track_clusters",
-]
+# Loaded on first access, so that importing one submodule does not load them all.
+_LAZY_EXPORTS = {
+    "Curation": "vessel4d.graph.curation",
+    "CurationResult": "vessel4d.graph.curation",
+    "EdgePruning": "vessel4d.graph.delaunay",
+    "apply_curation": "vessel4d.graph.curation",
+    "cluster_primitives": "vessel4d.graph.clustering",
+    "dbscan_within_groups": "vessel4d.graph.clustering",
+    "delaunay_candidates": "vessel4d.graph.delaunay",
+    "delaunay_edges": "vessel4d.graph.delaunay",
+    "filter_primitives": "vessel4d.graph.filtering",
+    "kmeans_color_groups": "vessel4d.graph.clustering",
+    "prune_edges": "vessel4d.graph.delaunay",
+    "spatial_coherence_filter": "vessel4d.graph.coherence",
+    "track_clusters": "vessel4d.graph.tracking",
+}
+
+__getattr__, __dir__ = lazy_exports(__name__, _LAZY_EXPORTS)
+__all__ = sorted(_LAZY_EXPORTS)

@@ -7,12 +7,27 @@ spatially connected components with DBSCAN (eps 0.7 mm, minPts 3).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from sklearn.cluster import DBSCAN, KMeans
 
+from vessel4d.settings import setting
+
+
+@dataclass(frozen=True)
+class ClusterSettings:
+    """Two-stage clustering at t = 0 (Eq. 1; config section ``cluster``)."""
+
+    n_color_groups: int = setting(5, "K_c, the KMeans colour groups")
+    eps_mm: float = setting(0.7, "DBSCAN eps (mm)")
+    min_samples: int = setting(3, "DBSCAN minPts (counting the point itself)")
+    seed: int = setting(0, "KMeans random state")
+
 
 def kmeans_color_groups(
-    colors: np.ndarray, *, n_color_groups: int = 5, seed: int = 0
+    colors: np.ndarray, *, n_color_groups: int = ClusterSettings.n_color_groups,
+    seed: int = ClusterSettings.seed
 ) -> tuple[np.ndarray, np.ndarray]:
     """Group primitives by colour with KMeans.
 
@@ -61,8 +76,8 @@ def dbscan_within_groups(
     points_mm: np.ndarray,
     groups: np.ndarray,
     *,
-    eps_mm: float = 0.7,
-    min_samples: int = 3,
+    eps_mm: float = ClusterSettings.eps_mm,
+    min_samples: int = ClusterSettings.min_samples,
 ) -> np.ndarray:
     """Split each colour group into DBSCAN-connected spatial components.
 
@@ -116,10 +131,10 @@ def cluster_primitives(
     points_mm: np.ndarray,
     colors: np.ndarray,
     *,
-    n_color_groups: int = 5,
-    eps_mm: float = 0.7,
-    min_samples: int = 3,
-    seed: int = 0,
+    n_color_groups: int = ClusterSettings.n_color_groups,
+    eps_mm: float = ClusterSettings.eps_mm,
+    min_samples: int = ClusterSettings.min_samples,
+    seed: int = ClusterSettings.seed,
 ) -> np.ndarray:
     """Cluster primitives: KMeans on RGB, then DBSCAN on XYZ within each colour group.
 

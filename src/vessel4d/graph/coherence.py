@@ -8,10 +8,24 @@ exceeds ``tau = kappa * s`` (``s`` a per-frame MAD scale) being down-weighted.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from scipy import sparse
 
 from vessel4d.geometry import edge_lengths
+from vessel4d.settings import setting
+
+
+@dataclass(frozen=True)
+class CoherenceSettings:
+    """Spatial coherence filtering (Eqs. 6-8; config section ``coherence``)."""
+
+    alpha: float = setting(0.1, "relaxation towards the weighted neighbour mean")
+    kappa: float = setting(2.5, "Huber threshold tau = kappa * MAD scale")
+    iterations: int = setting(1, "Jacobi iterations per frame")
+    robust: bool = setting(True, "Huber-like weights (off: plain Laplacian relaxation)")
+    eps: float = setting(1e-12, "numerical stabiliser")
 
 # Bound on frames x edges processed at once: keeps memory flat on long sequences and
 # the per-block temporaries in cache (the result does not depend on it).
@@ -23,11 +37,11 @@ def spatial_coherence_filter(
     edges: np.ndarray,
     *,
     present: np.ndarray | None = None,
-    alpha: float = 0.1,
-    kappa: float = 2.5,
-    iterations: int = 1,
-    robust: bool = True,
-    eps: float = 1e-12,
+    alpha: float = CoherenceSettings.alpha,
+    kappa: float = CoherenceSettings.kappa,
+    iterations: int = CoherenceSettings.iterations,
+    robust: bool = CoherenceSettings.robust,
+    eps: float = CoherenceSettings.eps,
 ) -> np.ndarray:
     """Smooth vertex displacements on the fixed graph, frame by frame.
 

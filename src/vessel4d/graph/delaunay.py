@@ -7,6 +7,15 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import Delaunay, QhullError
 
+from vessel4d.settings import setting
+
+
+@dataclass(frozen=True)
+class GraphSettings:
+    """Static connectivity (Eq. 5; config section ``graph``)."""
+
+    gamma: float = setting(0.25, "keep Delaunay edges with d <= mean + gamma * std")
+
 # The six vertex pairs of a tetrahedron.
 _TET_PAIRS = np.array([(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)])
 
@@ -72,7 +81,8 @@ class EdgePruning:
     threshold_mm: float
 
 
-def prune_edges(points_mm: np.ndarray, candidates: np.ndarray, *, gamma: float = 0.25) -> EdgePruning:
+def prune_edges(points_mm: np.ndarray, candidates: np.ndarray, *,
+                gamma: float = GraphSettings.gamma) -> EdgePruning:
     """Keep candidate edges with ``d_ij <= mean + gamma * std`` over the candidates.
 
     Parameters
@@ -93,7 +103,7 @@ def prune_edges(points_mm: np.ndarray, candidates: np.ndarray, *, gamma: float =
     return EdgePruning(candidates[lengths <= threshold], len(candidates), mean, std, threshold)
 
 
-def delaunay_edges(points_mm: np.ndarray, *, gamma: float = 0.25) -> np.ndarray:
+def delaunay_edges(points_mm: np.ndarray, *, gamma: float = GraphSettings.gamma) -> np.ndarray:
     """Pruned 3D Delaunay edge graph.
 
     Candidate edges are the unique vertex pairs of the Delaunay tetrahedra

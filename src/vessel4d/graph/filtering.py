@@ -2,7 +2,23 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
+
+from vessel4d.settings import setting
+
+
+@dataclass(frozen=True)
+class FilterSettings:
+    """Primitive filters before clustering (config section ``filter``)."""
+
+    min_radius_mm: float = setting(0.07, "drop primitives whose largest 1-sigma axis is "
+                                         "below this (mm)")
+    min_opacity: float = setting(0.05, "drop primitives with opacity below this")
+    min_rgb_std: float = setting(0.05, "drop near-grey primitives (std of R, G, B below this)")
+    per_frame_filter: bool = setting(False, "also drop primitives per frame where scales "
+                                            "vary over time")
 
 
 def filter_primitives(
@@ -10,9 +26,9 @@ def filter_primitives(
     opacity: np.ndarray | None,
     colors: np.ndarray | None,
     *,
-    min_radius_mm: float = 0.07,
-    min_opacity: float = 0.05,
-    min_rgb_std: float = 0.05,
+    min_radius_mm: float = FilterSettings.min_radius_mm,
+    min_opacity: float = FilterSettings.min_opacity,
+    min_rgb_std: float = FilterSettings.min_rgb_std,
 ) -> np.ndarray:
     """Keep primitives that are large enough, opaque enough and coloured.
 

@@ -265,7 +265,7 @@ FRAMES = FormatSpec(
 
 CALIBRATION = FormatSpec(
     name="calibration",
-    version="1.1.0",
+    version="1.2.0",
     doc="Calibrated cameras of one rig session: intrinsics, distortion and world -> camera "
         "extrinsics (world = the board at the reference pose, mm).",
     datasets=(
@@ -301,6 +301,17 @@ CALIBRATION = FormatSpec(
            required=False),
         _d("marker/corner_uv", ("camera", "uv"), "px", "float64",
            "outer board corner the mark was assigned to (NaN: none) (1.1)", required=False),
+        _d("marker/outline_uv", ("outline_point", "uv"), "px", "float64",
+           "points of the outlines of every blob the mark search found in the reference "
+           "views, outline after outline (1.2)", required=False),
+        _d("marker/outline_camera", ("outline",), "1", "int32",
+           "camera index of each outline (1.2)", required=False),
+        _d("marker/outline_points", ("outline",), "1", "int32",
+           "number of points of each outline, consecutive in marker/outline_uv (1.2)",
+           required=False),
+        _d("marker/outline_chosen", ("outline",), "1", "bool",
+           "True: a blob of the mark (at the assigned corner); False: a rival blob at "
+           "another corner (1.2)", required=False),
         _d("views/camera", ("view",), "1", "int32",
            "camera index of every board view used (1.1)", required=False),
         _d("views/label", ("view",), "1", "str", "file (or video#frame) of every view (1.1)",
@@ -360,9 +371,27 @@ VIEWS = FormatSpec(
     attrs={"undistorted": "whether lens distortion was removed before cropping"},
 )
 
+RECONSTRUCTION_PREVIEW = FormatSpec(
+    name="reconstruction-preview",
+    version="1.0.0",
+    doc="What the reconstruction preview figure shows: the final model's render, the "
+        "training target and the mask of every view at one frame, at the training resolution.",
+    datasets=(
+        _d("render", ("view", "height", "width", "rgb"), "1", "float32",
+           "render of the trained model, RGB in [0, 1]"),
+        _d("target", ("view", "height", "width", "rgb"), "1", "float32",
+           "training image (masked view, resized), RGB in [0, 1]"),
+        _d("mask", ("view", "height", "width"), "1", "bool",
+           "vessel mask of the training image (the PSNR of the figure is over it)"),
+        _d("view_names", ("view",), "1", "str", "camera name of each view"),
+    ),
+    attrs={"frame": "frame of views.h5 shown (the last training frame)",
+           "preset": "reconstruction preset the model was trained with"},
+)
+
 FORMATS: dict[str, FormatSpec] = {
     spec.name: spec for spec in (TRAJECTORIES, CLUSTERS, GRAPH, TRACKS, METRICS, SYNTHETIC_GT,
-                                    FRAMES, CALIBRATION, MASKS, VIEWS)
+                                    FRAMES, CALIBRATION, MASKS, VIEWS, RECONSTRUCTION_PREVIEW)
 }
 
 

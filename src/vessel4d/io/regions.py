@@ -240,6 +240,18 @@ def write_curation(path: str | os.PathLike, curation: Curation, *, header: str =
     _dump_yaml(path, curation_document(curation, decimals=decimals), header)
 
 
+def write_roi_entries(path: str | os.PathLike, rois: list[dict], *, header: str) -> None:
+    """Write ROI entries (``name``, ``label``, ``center_mm``, ``radius_mm`` dicts, already
+    rounded) atomically as an ROI file in PyYAML's plain block layout, after a one-line
+    ``# header``; :func:`read_rois` reads it back. The synthetic phantom's generated ROIs.
+    """
+    from vessel4d.io.artifact import atomic_path
+
+    text = f"# {header}\n" + yaml.safe_dump({"rois": rois}, sort_keys=False)
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+
+
 def write_rois(path: str | os.PathLike, rois: list[Roi], *, header: str = "",
                decimals: int = 4) -> None:
     """Write an ROI file atomically; :func:`read_rois` reads it back.

@@ -1,7 +1,8 @@
-"""Training diagnostics (PSNR per view and frame, preview grid) and the trajectories export.
+"""Training diagnostics (PSNR per view and frame) and the trajectories export.
 
 All functions take numpy arrays (a CPU torch tensor without grad converts with
-``np.asarray``); nothing here imports torch.
+``np.asarray``); nothing here imports torch. The preview figure is drawn by
+:mod:`vessel4d.reconstruct.preview`, which the reconstruct stage does not import.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ import numpy as np
 
 from vessel4d.errors import InputError
 
-__all__ = ["SOURCE_FORMAT", "preview_grid", "psnr", "psnr_table", "trajectories_data"]
+__all__ = ["SOURCE_FORMAT", "psnr", "psnr_table", "trajectories_data"]
 
 #: ``source_format`` attribute of trajectories written by our own 4DGS.
 SOURCE_FORMAT = "vessel4d-4dgs"
@@ -107,69 +108,6 @@ def psnr_table(renders, targets, masks=None, *, view_names=None):
                 row["view_name"] = str(view_names[v])
             rows.append(row)
     return pd.DataFrame(rows)
-
-
-def preview_grid(renders, targets, names, path, *, frame: int = 0, title: str = "",
-                 masks=None, dpi: int = 150):
-    """PNG with one row per view: target | render | absolute error, at one frame.
-
-    Parameters
-    ----------
-    renders, targets : array_like, shape (V, T, H, W, 3)
-        Rendered and reference views, float in [0, 1] or uint8.
-    names : sequence of str
-        View names (row labels, with the row's PSNR).
-    path : path-like
-        Destination PNG (written atomically, deterministic bytes).
-    frame : int, keyword-only
-        Frame shown.
-    title : str, keyword-only
-        Figure title.
-    masks : array_like of bool, shape (V, T, H, W), optional, keyword-only
-        When given, the PSNR in the row labels is over the mask pixels.
-    dpi : int, keyword-only
-        Resolution of the PNG.
-
-    Returns
-    -------
-    pathlib.Path
-        ``path``.
-    """
-    from pathlib import Path
-
-    from vessel4d.plotting import pyplot, save_png
-
-    r, g = _view_stacks(renders, targets, "preview_grid")
-    n_views, n_frames = r.shape[:2]
-    if len(names) != n_views:
-        raise InputError(f"preview_grid: {len(names)} names for {n_views} views")
-    if not 0 <= int(frame) < n_frames:
-        raise InputError(f"preview_grid: frame {frame} out of range 0..{n_frames - 1}")
-    plt = pyplot()
-    h, w = r.shape[2:4]
-    cell = 1.9
-    fig, axes = plt.subplots(n_views, 3, figsize=(3 * cell, n_views * cell * h / w + 0.5),
-                             squeeze=False)
-    for v in range(n_views):
-        target = np.clip(_as_unit_float(g[v, frame], "preview target"), 0, 1)
-        render = np.clip(_as_unit_float(r[v, frame], "preview render"), 0, 1)
-        error = np.abs(render - target).mean(axis=2)
-        m = None if masks is None else np.asarray(masks[v][frame])
-        value = psnr(render, target, m)
-        panels = ((target, "target", {}), (render, "render", {}),
-                  (error, "|error|", {"cmap": "magma", "vmin": 0.0, "vmax": 1.0}))
-        for ax, (img, label, kw) in zip(axes[v], panels):
-            ax.imshow(img, interpolation="nearest", **kw)
-            ax.set_xticks([])
-            ax.set_yticks([])
-            if v == 0:
-                ax.set_title(label)
-        axes[v, 0].set_ylabel(f"{names[v]}\n{value:.2f} dB", fontsize=8)
-    fig.suptitle(title or f"frame {int(frame)}")
-    fig.tight_layout()
-    save_png(fig, path, dpi)
-    plt.close(fig)
-    return Path(path)
 
 
 def trajectories_data(positions, colors, opacity, scales, time_s, *, valid=None) -> dict:

@@ -16,7 +16,7 @@ import logging
 import torch
 
 from vessel4d.errors import InputError
-from vessel4d.reconstruct.raster import RasterCamera, RenderOutput
+from vessel4d.reconstruct.raster_types import RasterCamera, RasterSettings, RenderOutput
 
 __all__ = ["GSPLAT_ALPHA_MIN", "GSPLAT_TRANSMITTANCE_MIN", "gsplat_available", "rasterize_gsplat"]
 
@@ -76,13 +76,7 @@ def rasterize_gsplat(
     opacities: torch.Tensor,
     colors: torch.Tensor,
     camera: RasterCamera,
-    *,
-    background: tuple[float, float, float] = (0.0, 0.0, 0.0),
-    eps2d: float = 0.3,
-    near_mm: float = 1.0,
-    alpha_min: float = GSPLAT_ALPHA_MIN,
-    alpha_max: float = 0.99,
-    transmittance_min: float = GSPLAT_TRANSMITTANCE_MIN,
+    settings: RasterSettings = RasterSettings(),
 ) -> RenderOutput:
     """Render with ``gsplat.rasterization`` (see :func:`vessel4d.reconstruct.raster.rasterize`).
 
@@ -107,6 +101,9 @@ def rasterize_gsplat(
         If gsplat cannot be imported, the tensors are not float32 on a CUDA device,
         or ``alpha_min``/``transmittance_min`` differ from gsplat's constants.
     """
+    background, eps2d, near_mm = settings.background, settings.eps2d, settings.near_mm
+    alpha_min, alpha_max = settings.alpha_min, settings.alpha_max
+    transmittance_min = settings.transmittance_min
     gsplat = _import_gsplat()
     _require_cuda(means)
     if means.dtype != torch.float32:

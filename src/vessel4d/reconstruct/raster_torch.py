@@ -33,7 +33,7 @@ import math
 import torch
 from torch.utils.checkpoint import checkpoint
 
-from vessel4d.reconstruct.raster import RasterCamera, RenderOutput
+from vessel4d.reconstruct.raster_types import RasterCamera, RasterSettings, RenderOutput
 
 __all__ = ["DEFAULT_MAX_PAIRS", "project_gaussians", "rasterize_torch"]
 
@@ -260,13 +260,8 @@ def rasterize_torch(
     opacities: torch.Tensor,
     colors: torch.Tensor,
     camera: RasterCamera,
+    settings: RasterSettings = RasterSettings(),
     *,
-    background: tuple[float, float, float] = (0.0, 0.0, 0.0),
-    eps2d: float = 0.3,
-    near_mm: float = 1.0,
-    alpha_min: float = 1.0 / 255.0,
-    alpha_max: float = 0.99,
-    transmittance_min: float = 1e-4,
     max_pairs: int = DEFAULT_MAX_PAIRS,
 ) -> RenderOutput:
     """Render with the pure-PyTorch backend (see :func:`vessel4d.reconstruct.raster.rasterize`).
@@ -283,6 +278,9 @@ def rasterize_torch(
     RenderOutput
         ``image`` and ``alpha`` in ``colors.dtype``, ``depth`` in ``means.dtype``.
     """
+    background, eps2d, near_mm = settings.background, settings.eps2d, settings.near_mm
+    alpha_min, alpha_max = settings.alpha_min, settings.alpha_max
+    transmittance_min = settings.transmittance_min
     width, height = camera.width, camera.height
     device, out_dtype = means.device, colors.dtype
     proj = project_gaussians(means, quats, scales, camera, eps2d=eps2d, near_mm=near_mm)

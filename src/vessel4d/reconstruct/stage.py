@@ -4,7 +4,8 @@ Reads the masked, cropped views, resizes them to the preset's training resolutio
 (``K`` adjusted exactly), initialises Gaussians on the visual hull of frame 0, trains
 (:func:`vessel4d.reconstruct.train.train`) and exports the Gaussians at every frame
 time of ``views.h5`` as a ``trajectories`` artifact, with a training log, a PSNR table
-(view, frame) and a preview render grid.
+(view, frame) and the data of the preview figure (``reconstruction-preview``, drawn by
+:mod:`vessel4d.reconstruct.preview`; this module imports no plotting code).
 """
 
 from __future__ import annotations
@@ -18,7 +19,8 @@ import numpy as np
 import pandas as pd
 
 from vessel4d.errors import InputError
-from vessel4d.io import atomic_path, read_artifact, write_artifact
+from vessel4d.io import read_artifact, write_artifact
+from vessel4d.io.tables import write_table
 from vessel4d.reconstruct.config import preset_config
 from vessel4d.views import adjust_intrinsics, resize_image, resize_mask
 
@@ -76,7 +78,7 @@ def reconstruct_trial(views_path: PathLike, out: PathLike, *, preset: str = "cpu
                       overrides: Mapping[str, Any] | None = None, checkpoint_dir=None,
                       stale_checkpoint: str = "error", keep_checkpoint: bool = True,
                       log_csv: PathLike | None = None, psnr_csv: PathLike | None = None,
-                      preview_png: PathLike | None = None, progress: bool = True) -> Path:
+                      preview: PathLike | None = None, progress: bool = True) -> Path:
     """Reconstruct one trial from ``views.h5`` into ``trajectories.h5``.
 
     Parameters
@@ -97,10 +99,14 @@ def reconstruct_trial(views_path: PathLike, out: PathLike, *, preset: str = "cpu
     keep_checkpoint : bool
         False: delete the checkpoint once ``out`` is written (it only matters while a
         run is unfinished).
-    log_csv, psnr_csv, preview_png : path-like, optional
-        Training log (one row per iteration), PSNR of every view and frame of the final
-        model at the training resolution, and a target | render | error grid at the
-        last frame.
+    log_csv, psnr_csv : path-like, optional
+        Training log (one row per iteration), and PSNR of every view and frame of the
+        final model at the training resolution.
+    preview : path-like, optional
+        ``reconstruction-preview`` artifact: render, target and mask of every view at
+        the last training frame, from which
+        :func:`vessel4d.reconstruct.preview.reconstruction_preview` draws the target |
+        render | error grid.
     progress : bool
 
     Returns
@@ -110,7 +116,7 @@ def reconstruct_trial(views_path: PathLike, out: PathLike, *, preset: str = "cpu
     """
     import torch
 
-    from vessel4d.reconstruct.diagnostics import preview_grid, psnr_table, trajectories_data
+    from vessel4d.reconstruct.diagnostics import psnr_table, trajectories_data
     from vessel4d.reconstruct.init import visual_hull_points, random_volume_points, \
         view_frustum_bounds
     from vessel4d.reconstruct.registration import silhouette_translations
@@ -172,7 +178,7 @@ def reconstruct_trial(views_path: PathLike, out: PathLike, *, preset: str = "cpu
         data_out = trajectories_data(np.stack(positions), model.colors().clamp(0, 1).cpu().numpy(),
                                      model.opacities().cpu().numpy(), np.stack(scales),
                                      views["time_s"])
-        if psnr_csv is not None or preview_png is not None:
+        if psnr_csv is not None or preview is not None:
             renders = np.stack([[render_frame(model, deformation, cam, float(time), config,
                                               static=False).image.clamp(0, 1).cpu().numpy()
                                  for time in data.times] for cam in data.cameras])
@@ -181,19 +187,21 @@ def reconstruct_trial(views_path: PathLike, out: PathLike, *, preset: str = "cpu
                            "training_frames": frames.tolist(), **motion_params},
                    inputs={"views": views_path}, attrs={"source_format": "vessel4d-4dgs"})
     if log_csv is not None:
-        with atomic_path(log_csv) as tmp:
-            pd.DataFrame(result.history).to_csv(tmp, index=False, float_format="%.6g")
+        write_table(pd.DataFrame(result.history), log_csv, float_format="%.6g")
     if psnr_csv is not None:
         table = psnr_table(renders, data.images, data.masks, view_names=data.names)
         table["frame"] = frames[table["frame"].to_numpy()]
-        with atomic_path(psnr_csv) as tmp:
-            table.to_csv(tmp, index=False, float_format="%.4f")
+        write_table(table, psnr_csv, float_format="%.4f")
         log.info("reconstruct: PSNR (masked) median %.2f dB, min %.2f dB",
                  table["psnr_db"].median(), table["psnr_db"].min())
-    if preview_png is not None:
-        preview_grid(renders, data.images, data.names, preview_png, frame=len(frames) - 1,
-                     masks=data.masks,
-                     title=f"Reconstruction ({preset}): target | render | error, last frame")
+    if preview is not None:
+        last = len(frames) - 1
+        write_artifact(preview, "reconstruction-preview",
+                       {"render": renders[:, last], "target": data.images[:, last],
+                        "mask": data.masks[:, last], "view_names": data.names},
+                       params={"preset": preset, "config": config.as_dict()},
+                       inputs={"views": views_path},
+                       attrs={"frame": int(frames[last]), "preset": preset})
     if checkpoint_dir is not None and not keep_checkpoint:
         Path(checkpoint_dir, CHECKPOINT_FILE).unlink(missing_ok=True)
     return Path(out)

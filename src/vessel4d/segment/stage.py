@@ -1,4 +1,8 @@
-"""The segment stage: ``frames.h5`` -> ``masks.h5`` (+ coverage CSV and figure)."""
+"""The segment stage: ``frames.h5`` -> ``masks.h5`` (+ coverage CSV).
+
+The coverage figure is drawn from ``masks.h5`` by
+:func:`vessel4d.segment.report.coverage_figure` (this module imports no plotting code).
+"""
 
 from __future__ import annotations
 
@@ -11,8 +15,7 @@ from tqdm import tqdm
 
 from vessel4d.errors import InputError
 from vessel4d.io import ArtifactWriter, open_artifact
-from vessel4d.segment.coverage import (DEFAULT_FLICKER_THRESHOLD, flag_flicker, plot_coverage,
-                                       write_coverage_csv)
+from vessel4d.segment.coverage import DEFAULT_FLICKER_THRESHOLD, flag_flicker, write_coverage_csv
 from vessel4d.segment.threshold import THRESHOLD_PRESETS, ThresholdParams, threshold_mask
 
 log = logging.getLogger("vessel4d")
@@ -25,7 +28,7 @@ def segment_frames(frames, out, *, backend: str = "threshold",
                    threshold: ThresholdParams | Mapping[str, Any] | None = None,
                    checkpoint=None, model_config=None, prompts=None, device: str = "cpu",
                    flicker_threshold: float = DEFAULT_FLICKER_THRESHOLD,
-                   report_csv=None, report_figure=None, progress: bool = True) -> Path:
+                   report_csv=None, progress: bool = True) -> Path:
     """Segment every view and frame of ``frames.h5`` into ``masks.h5``.
 
     Parameters
@@ -58,9 +61,10 @@ def segment_frames(frames, out, *, backend: str = "threshold",
         Frame-to-frame coverage change, as a fraction of the view's median
         coverage, above which a frame is flagged (see
         :func:`~vessel4d.segment.coverage.flag_flicker`).
-    report_csv, report_figure : path-like, optional
+    report_csv : path-like, optional
         Write the coverage report as CSV (``view, frame, time_s, coverage,
-        flicker``) and as a PNG figure.
+        flicker``). Its figure is drawn from ``out`` by
+        :func:`vessel4d.segment.report.coverage_figure`.
     progress : bool
         tqdm progress over views and frames.
 
@@ -148,9 +152,6 @@ def segment_frames(frames, out, *, backend: str = "threshold",
                     view_names[v], np.flatnonzero(flicker[v]).tolist())
     if report_csv is not None:
         write_coverage_csv(report_csv, view_names, time_s, coverage, flicker)
-    if report_figure is not None:
-        plot_coverage(report_figure, view_names, time_s, coverage, flicker,
-                      title=f"Mask coverage per view ({backend} backend)")
     log.info("segment: %d views x %d frames -> %s (%s backend)", n_views, n_frames, out, backend)
     return out
 

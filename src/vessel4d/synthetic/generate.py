@@ -15,8 +15,10 @@ Layout of ``out_dir``::
                           with the orientation marker) + metadata.yaml (board spec)
     rois.yaml             R1..R5 spheres (ROI file format of the analysis)
     gt.h5                 synthetic-gt artifact
-    preview_views.png     the nine views of the last frame
-    preview_deformation.png   the ground-truth displacement field at the last frame
+
+The preview figures of a trial (``preview_views.png``, ``preview_deformation.png``) are
+drawn from these files by :func:`vessel4d.synthetic.figures.synthetic_previews`, not
+here: the generator imports no plotting code, so editing a figure reruns no synthesis.
 """
 
 from __future__ import annotations
@@ -27,12 +29,13 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 from scipy.spatial import cKDTree
 from tqdm import tqdm
 
-from vessel4d.io import atomic_path, write_artifact
+from vessel4d.calibrate.board import Board
+from vessel4d.io import write_artifact
 from vessel4d.io.recording import RecordingWriter, write_images
+from vessel4d.io.regions import write_roi_entries
 from vessel4d.synthetic import cameras as cams
 from vessel4d.synthetic import deform, phantom, render
 
@@ -115,8 +118,8 @@ class SynthesisConfig:
     supersample: int = 3
     voxel_mm: float = 0.25
     roi_radius_mm: float = 3.0
-    board_squares: tuple[int, int] = (8, 6)
-    square_mm: float = 7.74375
+    board_squares: tuple[int, int] = render.BOARD_SQUARES
+    square_mm: float = render.BOARD_SQUARE_MM
     lead_in_frames: int = 0
     sync_offsets_frames: tuple[int, ...] | None = None
     calibration_scale: float | None = 1.0
@@ -297,7 +300,6 @@ def synthesize(out_dir, config: SynthesisConfig = SynthesisConfig(), *, progress
             recording.add_frame(views)
             for key in [k for k in cache if k < min(int(taus.min()) + 1, cfg.n_frames - 1)]:
                 del cache[key]
-    last_views = cache[cfg.n_frames - 1]
 
     cal_scale = cfg.scale if cfg.calibration_scale is None else cfg.calibration_scale
     cal_rig = cams.RIG_PRESETS[cfg.rig](scale=cal_scale)
@@ -321,10 +323,8 @@ def synthesize(out_dir, config: SynthesisConfig = SynthesisConfig(), *, progress
     )
 
     rois = phantom.roi_definitions(ph, radius_mm=cfg.roi_radius_mm)
-    with atomic_path(out / "rois.yaml") as tmp:
-        with open(tmp, "w", encoding="utf-8") as fh:
-            fh.write("# ROIs of the SYNTHETIC phantom (landmarks on its centrelines).\n")
-            yaml.safe_dump({"rois": rois}, fh, sort_keys=False)
+    write_roi_entries(out / "rois.yaml", rois,
+                      header="ROIs of the SYNTHETIC phantom (landmarks on its centrelines).")
 
     landmark_names = sorted(k for k, v in ph.landmarks.items() if np.shape(v) == (3,))
     write_artifact(
@@ -356,20 +356,13 @@ def synthesize(out_dir, config: SynthesisConfig = SynthesisConfig(), *, progress
                "deformation": _jsonable(_describe(deformation))},
     )
 
-    from vessel4d.synthetic.figures import plot_deformation, plot_views
-
-    plot_views(last_views, rig.names, out / "preview_views.png",
-               title=f"SYNTHETIC {cfg.condition} {cfg.magnitude_mm:g} mm, frame "
-                     f"{cfg.n_frames - 1} ({cfg.variant})")
-    plot_deformation(rest, vertices[-1] - rest, rois, out / "preview_deformation.png",
-                     title=f"SYNTHETIC ground truth: {cfg.condition} {cfg.magnitude_mm:g} mm, "
-                           f"displacement at the last frame")
     log.info("synthetic %s trial written to %s: %d cameras x %d frames, %d vertices, %d beads",
              cfg.condition, out, n_cameras, cfg.n_frames, len(rest), len(beads_rest))
     return out
 
 
-def board_marker_geometry(color: str | None, *, squares=(8, 6), square_mm: float = 7.74375):
+def board_marker_geometry(color: str | None, *, squares=render.BOARD_SQUARES,
+                          square_mm: float = render.BOARD_SQUARE_MM):
     """Orientation dot of the calibration board: ``(rgb, (x, y) mm, radius mm)`` or None.
 
     The dot sits diagonally outside the board's *first* outer corner (most negative x
@@ -380,7 +373,9 @@ def board_marker_geometry(color: str | None, *, squares=(8, 6), square_mm: float
     if color is None:
         return None
     half_x, half_y = 0.5 * squares[0] * square_mm, 0.5 * squares[1] * square_mm
-    return (tuple(float(v) for v in MARKER_COLORS[color]), (-half_x - 4.0, -half_y - 4.0), 3.0)
+    offset = Board.marker_offset_mm
+    return (tuple(float(v) for v in MARKER_COLORS[color]), (-half_x - offset, -half_y - offset),
+            Board.marker_radius_mm)
 
 
 def _light_off(image: np.ndarray, noise_std: float, rng: np.random.Generator) -> np.ndarray:

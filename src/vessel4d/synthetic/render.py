@@ -18,6 +18,7 @@ import numpy as np
 import trimesh
 from trimesh.ray.ray_pyembree import RayMeshIntersector
 
+from vessel4d.calibrate.board import Board
 from vessel4d.synthetic.cameras import Rig, pixel_rays
 
 __all__ = [
@@ -28,9 +29,10 @@ __all__ = [
     "render_mesh",
 ]
 
-# Paper's board: 8 x 6 squares of 7.74375 mm (7 x 5 inner corners).
-BOARD_SQUARES = (8, 6)
-BOARD_SQUARE_MM = 7.74375
+# The paper's board (vessel4d.calibrate.board.Board's defaults, the one source of its
+# size): 8 x 6 squares of 7.74375 mm (7 x 5 inner corners).
+BOARD_SQUARES = tuple(n + 1 for n in Board.inner_corners)
+BOARD_SQUARE_MM = Board.square_mm
 BOARD_MARGIN_MM = 8.0
 
 # Below this Moller-Trumbore determinant (mm^2: twice the triangle area times the

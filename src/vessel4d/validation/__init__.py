@@ -7,23 +7,19 @@ summaries (OLS regression, Bland-Altman). Point sets are ``(N, 3)`` arrays in
 mm. Nothing here reads or writes files.
 """
 
-from vessel4d.validation.agreement import bland_altman, linear_agreement
-from vessel4d.validation.geometry import (
-    chamfer,
-    directed_distances,
-    frame_to_frame_cd,
-    median_spacing,
-    precision_recall_fscore,
-    temporal_cd_disagreement,
-)
+from vessel4d.lazy import lazy_exports
 
-__all__ = [
-    "bland_altman",
-    "chamfer",
-    "directed_distances",
-    "frame_to_frame_cd",
-    "linear_agreement",
-    "median_spacing",
-    "precision_recall_fscore",
-    "temporal_cd_disagreement",
-]
+# Loaded on first access, so that importing one submodule does not load them all.
+_LAZY_EXPORTS = {
+    "bland_altman": "vessel4d.validation.agreement",
+    "chamfer": "vessel4d.validation.geometry",
+    "directed_distances": "vessel4d.validation.geometry",
+    "frame_to_frame_cd": "vessel4d.validation.geometry",
+    "linear_agreement": "vessel4d.validation.agreement",
+    "median_spacing": "vessel4d.validation.geometry",
+    "precision_recall_fscore": "vessel4d.validation.geometry",
+    "temporal_cd_disagreement": "vessel4d.validation.geometry",
+}
+
+__getattr__, __dir__ = lazy_exports(__name__, _LAZY_EXPORTS)
+__all__ = sorted(_LAZY_EXPORTS)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from vessel4d import metrics
+from vessel4d.metrics import StressSettings
 from vessel4d.validation.geometry import (
     chamfer,
     median_spacing,
@@ -55,8 +56,8 @@ def geometric_metrics(pred_frames: np.ndarray, gt_frames: np.ndarray, *,
 
 
 def gt_roi_max_medians(mesh_vertices: np.ndarray, mesh_edges: np.ndarray, rois, *,
-                       youngs_modulus_mpa: float = 1.15,
-                       poisson_ratio: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+                       youngs_modulus_mpa: float = StressSettings.youngs_modulus_mpa,
+                       poisson_ratio: float = StressSettings.poisson_ratio) -> tuple[np.ndarray, np.ndarray]:
     """Ground-truth max-median ROI displacement and stress proxy on the mesh graph.
 
     Membership is taken at t = 0 (vertices within each sphere), exactly as for the

@@ -105,7 +105,7 @@ properties:
       min_opacity: {type: number, minimum: 0, maximum: 1}
       min_rgb_std: {type: number, minimum: 0}
       per_frame_filter: {type: boolean}
-    required: [min_radius_mm, min_opacity, min_rgb_std, per_frame_filter]
+    # defaults: the settings dataclass (vessel4d.settings.CONFIG_SECTIONS)
   cluster:
     type: object
     additionalProperties: false
@@ -114,13 +114,13 @@ properties:
       eps_mm: {type: number, exclusiveMinimum: 0}
       min_samples: {type: integer, minimum: 1}
       seed: {type: integer, minimum: 0}
-    required: [n_color_groups, eps_mm, min_samples, seed]
+    # defaults: the settings dataclass (vessel4d.settings.CONFIG_SECTIONS)
   graph:
     type: object
     additionalProperties: false
     properties:
       gamma: {type: number}
-    required: [gamma]
+    # defaults: the settings dataclass (vessel4d.settings.CONFIG_SECTIONS)
   auto_curation:
     type: object
     additionalProperties: false
@@ -156,14 +156,14 @@ properties:
       iterations: {type: integer, minimum: 0}
       robust: {type: boolean}
       eps: {type: number, exclusiveMinimum: 0}
-    required: [alpha, kappa, iterations, robust, eps]
+    # defaults: the settings dataclass (vessel4d.settings.CONFIG_SECTIONS)
   stress:
     type: object
     additionalProperties: false
     properties:
       youngs_modulus_mpa: {type: number, exclusiveMinimum: 0}
       poisson_ratio: {type: number, minimum: -1, maximum: 0.5}
-    required: [youngs_modulus_mpa, poisson_ratio]
+    # defaults: the settings dataclass (vessel4d.settings.CONFIG_SECTIONS)
   metrics:
     type: object
     additionalProperties: false
@@ -232,4 +232,4 @@ properties:
       n_frames: {type: integer, minimum: 2}
       seed: {type: integer, minimum: 0}
     required: [n_frames, seed]
-required: [trials, sessions, ingest, calibration, segmentation, views, reconstruction, filter, cluster, graph, auto_curation, coherence, stress, metrics, synthetic, oracle, validation, comparison, example]
+required: [trials, sessions, ingest, calibration, segmentation, views, reconstruction, auto_curation, metrics, synthetic, oracle, validation, comparison, example]

@@ -1,0 +1,145 @@
+"""Graph stages: filter + cluster at t = 0 (``clusters.h5``), the Delaunay graph
+(``graph.h5``) and its curation (``graph_curated.h5``).
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from vessel4d.errors import InputError
+from vessel4d.graph.clustering import ClusterSettings, dbscan_within_groups, kmeans_color_groups
+from vessel4d.graph.curation import apply_curation
+from vessel4d.graph.delaunay import GraphSettings, delaunay_candidates, prune_edges
+from vessel4d.graph.filtering import FilterSettings, filter_primitives
+from vessel4d.graph.tracking import track_clusters
+from vessel4d.io import read_artifact, write_artifact
+from vessel4d.io.regions import read_curation
+from vessel4d.stages.common import PathLike, _primitives_at_t0, log
+
+
+def cluster_trajectories(
+    trajectories: PathLike,
+    out: PathLike,
+    *,
+    min_radius_mm: float = FilterSettings.min_radius_mm,
+    min_opacity: float = FilterSettings.min_opacity,
+    min_rgb_std: float = FilterSettings.min_rgb_std,
+    per_frame_filter: bool = FilterSettings.per_frame_filter,
+    n_color_groups: int = ClusterSettings.n_color_groups,
+    eps_mm: float = ClusterSettings.eps_mm,
+    min_samples: int = ClusterSettings.min_samples,
+    seed: int = ClusterSettings.seed,
+) -> None:
+    """Filter primitives and cluster them at t = 0 into a ``clusters`` artifact.
+
+    Filters whose input is absent from the trajectories (opacity and scales of an
+    XYZRGB export) are skipped and the skip is logged and recorded. With
+    ``per_frame_filter`` and per-frame scales, a primitive failing the filter in a
+    frame is treated as missing in that frame during tracking; membership is
+    always decided at t = 0.
+    """
+    traj = read_artifact(trajectories, "trajectories")
+    positions, colors = traj["positions"], traj["colors"]
+    n_frames, n_points, _ = positions.shape
+    scales, opacity = traj.get("scales"), traj.get("opacity")
+    skipped = [name for name, value in (("min_radius_mm", scales), ("min_opacity", opacity))
+               if value is None]
+    applied = [name for name in ("min_radius_mm", "min_opacity") if name not in skipped]
+    applied.append("min_rgb_std")
+    if skipped:
+        log.warning("%s holds no %s: filters %s skipped", trajectories,
+                    " or ".join(n.removeprefix("min_").removesuffix("_mm") for n in skipped),
+                    skipped)
+    passed = filter_primitives(scales, opacity, colors, min_radius_mm=min_radius_mm,
+                                     min_opacity=min_opacity, min_rgb_std=min_rgb_std)
+    valid = traj.get("valid")
+    valid = np.ones((n_frames, n_points), bool) if valid is None else valid.astype(bool)
+    if passed.ndim == 2:
+        keep = passed[0] & valid[0]
+        if per_frame_filter:
+            valid = valid & passed
+    else:
+        keep = passed & valid[0]
+    log.info("filters kept %d of %d primitives at t = 0", keep.sum(), n_points)
+    if keep.sum() < 3:
+        raise InputError(f"{trajectories}: only {int(keep.sum())} primitives pass the filters "
+                         f"(min_radius_mm={min_radius_mm}, min_opacity={min_opacity}, "
+                         f"min_rgb_std={min_rgb_std}); nothing to cluster")
+    kept = np.flatnonzero(keep)
+    groups, centers = kmeans_color_groups(colors[kept], n_color_groups=n_color_groups,
+                                                seed=seed)
+    kept_labels = dbscan_within_groups(positions[0, kept], groups, eps_mm=eps_mm,
+                                             min_samples=min_samples)
+    color_group = np.full(n_points, -1, dtype=np.int64)
+    color_group[kept] = groups
+    labels = np.full(n_points, -1, dtype=np.int64)
+    labels[kept] = kept_labels
+    n_clusters = int(labels.max()) + 1
+    if n_clusters < 5:
+        raise InputError(f"{trajectories}: DBSCAN (eps_mm={eps_mm}, min_samples={min_samples}) "
+                         f"found {n_clusters} clusters; at least 5 are needed for a graph")
+    log.info("%d colour groups, %d clusters, %d noise primitives", len(centers), n_clusters,
+             int((kept_labels < 0).sum()))
+    write_artifact(
+        out, "clusters",
+        {"keep": keep, "color_group": color_group, "labels": labels,
+         "color_centers": centers, "cluster_sizes": np.bincount(labels[labels >= 0]),
+         "valid": valid},
+        params={"min_radius_mm": min_radius_mm, "min_opacity": min_opacity,
+                "min_rgb_std": min_rgb_std, "per_frame_filter": per_frame_filter,
+                "n_color_groups": n_color_groups, "eps_mm": eps_mm,
+                "min_samples": min_samples, "seed": seed},
+        inputs={"trajectories": trajectories},
+        attrs={"filters_applied": applied, "filters_skipped": skipped},
+    )
+
+
+def build_graph(trajectories: PathLike, clusters: PathLike, out: PathLike, *,
+                gamma: float = GraphSettings.gamma) -> None:
+    """Cluster centroids at t = 0 and their pruned Delaunay graph (``graph`` artifact)."""
+    positions = _primitives_at_t0(trajectories)["positions"]
+    cl = read_artifact(clusters, "clusters")
+    rest, _ = track_clusters(positions[None], cl["labels"], valid=cl["valid"][:1])
+    rest = rest[0]
+    pruning = prune_edges(rest, delaunay_candidates(rest), gamma=gamma)
+    log.info("Delaunay: %d candidate edges, kept %d (d <= %.3f mm)", pruning.n_candidates,
+             len(pruning.edges), pruning.threshold_mm)
+    _write_graph(out, rest, np.arange(len(rest)), pruning.edges,
+                 params={"gamma": gamma}, inputs={"trajectories": trajectories,
+                                                  "clusters": clusters},
+                 attrs={"candidate_edges": pruning.n_candidates,
+                        "length_mean_mm": pruning.mean_mm, "length_std_mm": pruning.std_mm,
+                        "length_threshold_mm": pruning.threshold_mm, "curated": False})
+
+
+def _write_graph(out, rest, cluster_ids, edges, *, params, inputs, attrs):
+    edges = np.asarray(edges, dtype=np.int64)
+    write_artifact(
+        out, "graph",
+        {"rest_positions": rest, "cluster_ids": cluster_ids, "edges": edges,
+         "rest_lengths": np.linalg.norm(rest[edges[:, 0]] - rest[edges[:, 1]], axis=1)},
+        params=params, inputs=inputs, attrs=attrs,
+    )
+
+
+def curate_graph(graph_path: PathLike, out: PathLike, *, curation: PathLike | None = None) -> None:
+    """Apply a position-keyed curation file once at t = 0 (or none) and lock the topology."""
+    g = read_artifact(graph_path, "graph")
+    rest, edges, cluster_ids = g["rest_positions"], g["edges"], g["cluster_ids"]
+    inputs = {"graph": graph_path}
+    attrs = {key: g.attrs[key] for key in
+             ("candidate_edges", "length_mean_mm", "length_std_mm", "length_threshold_mm")}
+    if curation:
+        result = apply_curation(rest, edges, read_curation(curation))
+        log.info("curation %s: %s", curation, result.summary)
+        kept, edges, summary = result.kept_vertices, result.edges, result.summary
+        inputs["curation"] = curation
+    else:
+        log.info("no curation file: graph used as built")
+        kept, summary = np.arange(len(rest)), {}
+    attrs.update(curated=bool(curation), curation_summary=summary)
+    _write_graph(out, rest[kept], cluster_ids[kept], edges,
+                 params={"curation": os.fspath(curation) if curation else None},
+                 inputs=inputs, attrs=attrs)
