@@ -140,6 +140,10 @@ def _check_oracle_sweep(wd):
 UPSTREAM_STAGES = {"example_tube", "synthesize", "ingest", "calibrate", "segment",
                    "prepare_views", "reconstruct", "import_trajectories", "oracle_trajectories",
                    "cluster", "build_graph", "suggest_curation", "curate"}
+BEFORE_RECONSTRUCTION = {"example_tube", "synthesize", "synthetic_previews", "ingest",
+                         "calibrate", "calibration_report", "segment", "mask_coverage_figure",
+                         "prepare_views", "validate_front", "import_trajectories",
+                         "oracle_trajectories"}
 DOWNSTREAM_OF_TRACK = {"track", "metrics", "trial_videos", "validate_trial", "study_summary",
                        "condition_comparison", "validation_tables", "export_paraview", "all"}
 
@@ -184,15 +188,19 @@ def _check_reruns(wd, tmp_path):
     # follows it, nothing before it.
     for name, rerun, kept in (("plotting.py", set(), UPSTREAM_STAGES | {"track", "metrics"}),
                               ("reconstruct/raster_torch.py", {"reconstruct", "track"},
-                               UPSTREAM_STAGES - {"reconstruct"})):
+                               BEFORE_RECONSTRUCTION)):
         module = src / "vessel4d" / name
         original = module.read_text()
         module.write_text(original + "\n# an edit\n")
         dry = run_snakemake(wd, "-n", *QUICK_FAST, env={"PYTHONPATH": str(src)})
         module.write_text(original)
         assert dry.returncode == 0, dry.stderr[-3000:]
-        jobs = set(_job_counts(dry.stdout))
+        counts = _job_counts(dry.stdout)
+        jobs = set(counts)
         assert jobs and rerun <= jobs and not jobs & kept, (name, jobs)
+        if "reconstruct" in rerun:
+            # Only the reconstructed trial's analysis follows; the tube trials' does not.
+            assert counts["reconstruct"] == counts["cluster"] == 1, counts
 
 
 def _check_reconstruction(wd):
