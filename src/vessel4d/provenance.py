@@ -81,8 +81,20 @@ class _Imports(ast.NodeVisitor):
 
 
 @lru_cache(maxsize=None)
+def _source(path: Path) -> bytes:
+    # Read once per process: Snakemake digests ~30 rules over the same modules at start-up.
+    return path.read_bytes()
+
+
+@lru_cache(maxsize=None)
 def _parse(path: Path) -> ast.Module:
-    return ast.parse(path.read_bytes(), filename=str(path))
+    return ast.parse(_source(path), filename=str(path))
+
+
+def _is_module(entry: str | os.PathLike) -> bool:
+    """Whether ``entry`` names a package module (else it is a script's path)."""
+    return isinstance(entry, str) and entry.split(".")[0] == PACKAGE and \
+        module_file(entry) is not None
 
 
 @lru_cache(maxsize=None)
@@ -167,7 +179,7 @@ def import_closure(entry: str | os.PathLike) -> tuple[str, ...]:
         A module name (``"vessel4d.stages.track"``) or the path of a script outside
         the package (a rule's ``workflow/scripts/*.py``).
     """
-    if isinstance(entry, str) and entry.split(".")[0] == PACKAGE and module_file(entry):
+    if _is_module(entry):
         return tuple(sorted(_closure_of_module(entry)))
     path = Path(entry)
     modules: set[str] = set()
@@ -182,8 +194,8 @@ def code_digest(entry: str | os.PathLike) -> str:
     ``entry`` as in :func:`import_closure`; a script's own bytes are part of the digest.
     """
     digest = hashlib.sha256()
-    if not (isinstance(entry, str) and module_file(entry)):
+    if not _is_module(entry):
         digest.update(b"script\0" + Path(entry).read_bytes() + b"\0")
     for name in import_closure(entry):
-        digest.update(name.encode() + b"\0" + module_file(name).read_bytes() + b"\0")
+        digest.update(name.encode() + b"\0" + _source(module_file(name)) + b"\0")
     return digest.hexdigest()[:16]

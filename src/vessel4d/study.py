@@ -23,6 +23,7 @@ import copy
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 import pandas as pd
@@ -173,7 +174,9 @@ def _validator(schema: Mapping, *, set_defaults: bool):
     return jsonschema.validators.extend(base, {"properties": properties_with_defaults})(schema)
 
 
+@lru_cache(maxsize=None)
 def _schema(name: str) -> dict:
+    # Read once per process; the validators never modify a schema.
     with open(SCHEMA_DIR / name, encoding="utf-8") as fh:
         return yaml.safe_load(fh)
 
@@ -210,8 +213,9 @@ def validate_config(config: Mapping) -> dict:
 
 def load_config(configfiles: Sequence[str | os.PathLike] = (), *,
                 workdir: str | os.PathLike = ".") -> dict:
-    """The study config as the workflow sees it: ``config/config.yaml`` with each of
-    ``configfiles`` (relative to ``workdir``) merged over it, validated, defaults filled."""
+    """The study config as Snakemake hands it to the workflow: ``config/config.yaml`` with
+    each of ``configfiles`` (relative to ``workdir``) merged over it. :class:`Study`
+    validates it and fills in the defaults (:func:`validate_config`)."""
     workdir = Path(workdir)
     config: dict = {}
     for name in dict.fromkeys([DEFAULT_CONFIG, *map(str, configfiles)]):
@@ -223,7 +227,7 @@ def load_config(configfiles: Sequence[str | os.PathLike] = (), *,
         if not isinstance(loaded, dict):
             raise InputError(f"{path}: expected a YAML mapping of config keys")
         config = merge_config(config, loaded)
-    return validate_config(config)
+    return config
 
 
 # ------------------------------------------------------------------------ sheets

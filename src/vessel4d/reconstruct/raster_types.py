@@ -129,22 +129,6 @@ class RenderOutput:
     n_pairs: int
 
 
-def _check_inputs(means, quats, scales, opacities, colors) -> None:
-    names = ("means", "quats", "scales", "opacities", "colors")
-    tensors = (means, quats, scales, opacities, colors)
-    for name, value in zip(names, tensors):
-        if not isinstance(value, torch.Tensor):
-            raise InputError(f"rasterize: {name} must be a torch.Tensor, got {type(value).__name__}")
-    n = means.shape[0] if means.dim() == 2 else -1
-    expected = {"means": (n, 3), "quats": (n, 4), "scales": (n, 3), "opacities": (n,), "colors": (n, 3)}
-    for name, value in zip(names, tensors):
-        if n < 0 or tuple(value.shape) != expected[name]:
-            raise InputError(f"rasterize: {name} expected shape {expected[name] if n >= 0 else '(N, 3)'}, "
-                             f"got {tuple(value.shape)}")
-        if value.device != means.device:
-            raise InputError(f"rasterize: {name} is on {value.device}, means on {means.device}")
-
-
 @dataclass(frozen=True)
 class RasterSettings:
     """How Gaussians are splatted and composited (3DGS / gsplat semantics).
