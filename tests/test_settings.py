@@ -11,12 +11,14 @@ import pytest
 import yaml
 
 from conftest import REPO
-from vessel4d.settings import (CONFIG_SECTIONS, add_arguments, defaults, from_arguments,
-                               section_class)
+from vessel4d.settings import (CONFIG_SECTIONS, add_arguments, config_defaults, defaults,
+                               from_arguments, section_class)
 from vessel4d.study import load_config, validate_config
 
 # Stage and array functions whose keyword defaults must be the dataclass's.
 FUNCTIONS = {
+    "calibration": ["vessel4d.calibrate.stage:calibrate_session",
+                    "vessel4d.calibrate.stage:calibrate_views"],
     "filter": ["vessel4d.graph.filtering:filter_primitives",
                "vessel4d.stages.graph:cluster_trajectories"],
     "cluster": ["vessel4d.graph.clustering:cluster_primitives",
@@ -46,7 +48,7 @@ def test_shipped_config_states_the_dataclass_defaults():
         with open(REPO / "config" / name, encoding="utf-8") as fh:
             config = yaml.safe_load(fh)
         for section in CONFIG_SECTIONS:
-            assert config[section] == defaults(section_class(section)), (name, section)
+            assert config[section] == config_defaults(section_class(section)), (name, section)
 
 
 def test_a_config_without_the_sections_gets_the_dataclass_defaults():
@@ -103,7 +105,10 @@ def test_the_paper_board_is_defined_once():
     assert params["square_mm"].default == Board.square_mm
     assert params["inner_corners"].default == Board.inner_corners
     args = build_parser().parse_args(["calibrate", "--folder", "x", "--out", "y"])
-    assert (args.square_mm, args.board) == (Board.square_mm, Board.inner_corners)
+    assert (args.square_mm, args.inner_corners) == (Board.square_mm, Board.inner_corners)
+    args = build_parser().parse_args(["calibrate", "--folder", "x", "--out", "y",
+                                      "--board", "9x6", "--square-mm", "5"])
+    assert (args.square_mm, args.inner_corners) == (5.0, (9, 6))
     config = load_config(workdir=REPO)["calibration"]
     assert config["square_mm"] == Board.square_mm
     assert tuple(config["inner_corners"]) == Board.inner_corners
@@ -111,3 +116,48 @@ def test_the_paper_board_is_defined_once():
     _, centre, radius = board_marker_geometry("blue")
     np_centre = (-(8 * 7.74375 / 2) - 4.0, -(6 * 7.74375 / 2) - 4.0)
     assert centre == pytest.approx(np_centre) and radius == Board.marker_radius_mm == 3.0
+
+
+def test_config_schema_states_the_dataclass_choices():
+    """Where a field has a fixed set of values, the schema's enum is that set."""
+    from vessel4d.study import _schema
+
+    schema = _schema("config.schema.yaml")["properties"]
+    checked = 0
+    for section in CONFIG_SECTIONS:
+        properties = schema[section]["properties"]
+        assert set(properties) == set(defaults(section_class(section))), section
+        for f in dataclasses.fields(section_class(section)):
+            if f.metadata.get("choices"):
+                assert properties[f.name]["enum"] == list(f.metadata["choices"]), (section,
+                                                                                   f.name)
+                checked += 1
+    assert checked >= 5
+
+
+def test_calibration_choices_are_the_solvers():
+    from vessel4d.calibrate.board import MARKER_CORNERS
+    from vessel4d.calibrate.settings import CalibrationSettings
+    from vessel4d.calibrate.solve import _INTRINSICS_MODES, DISTORTION_MODELS
+
+    choices = {f.name: f.metadata["choices"] for f in dataclasses.fields(CalibrationSettings)}
+    assert choices["distortion"] == tuple(DISTORTION_MODELS)
+    assert choices["intrinsics"] == _INTRINSICS_MODES
+    assert choices["marker_corner"] == tuple(MARKER_CORNERS)
+
+
+def test_a_bad_board_flag_names_the_form(capsys):
+    from vessel4d.cli import build_parser
+
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["calibrate", "--folder", "x", "--out", "y", "--board", "7"])
+    assert "--board must be INNERxINNER corners such as 7x5, got '7'" in capsys.readouterr().err
+
+
+def test_a_none_default_needs_a_parser():
+    @dataclasses.dataclass(frozen=True)
+    class Bad:
+        size: float | None = dataclasses.field(default=None, metadata={"help": "x"})
+
+    with pytest.raises(TypeError, match="parse="):
+        add_arguments(argparse.ArgumentParser(), Bad)

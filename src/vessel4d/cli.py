@@ -26,10 +26,10 @@ import sys
 from pathlib import Path
 
 from vessel4d import __version__, stages
-from vessel4d.calibrate.board import Board
+from vessel4d.calibrate.settings import CalibrationSettings
 from vessel4d.errors import InputError
 from vessel4d.runner import run_stage
-from vessel4d.settings import CONFIG_SECTIONS, add_arguments, from_arguments, section_class
+from vessel4d.settings import ANALYSIS_SECTIONS, add_arguments, from_arguments, section_class
 
 
 def _example(args) -> None:
@@ -59,7 +59,7 @@ def _import(args) -> None:
 
 def _analysis_settings():
     """(config section, settings dataclass) of the analysis stages, in pipeline order."""
-    return [(section, section_class(section)) for section in CONFIG_SECTIONS]
+    return [(section, section_class(section)) for section in ANALYSIS_SECTIONS]
 
 
 def analyze(trajectories, rois, out_dir, *, curation=None, primary_variant="scf",
@@ -67,7 +67,7 @@ def analyze(trajectories, rois, out_dir, *, curation=None, primary_variant="scf"
     """Run filter/cluster -> graph -> curate -> track -> metrics.
 
     Writes the same artifacts and tables as the workflow into ``out_dir``. ``settings``
-    are fields of the analysis settings dataclasses (:data:`vessel4d.settings.CONFIG_SECTIONS`;
+    are fields of the analysis settings dataclasses (:data:`vessel4d.settings.ANALYSIS_SECTIONS`;
     the paper's values where not given), e.g. ``alpha=0.2``.
     """
     import dataclasses
@@ -119,25 +119,13 @@ def _key_values(items, what: str) -> dict[str, str]:
     return pairs
 
 
-def _board(text: str) -> tuple[int, int]:
-    try:
-        cols, rows = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"--board must be INNERxINNER corners such as 7x5, got {text!r}") from None
-    return cols, rows
-
-
 def _calibrate(args) -> None:
     from vessel4d.calibrate import calibrate_folder, calibrate_session
 
     if bool(args.images) == bool(args.folder):
         raise SystemExit("vessel4d calibrate: give either --images CAM=PATH ... or --folder DIR")
-    options = dict(inner_corners=args.board, square_mm=args.square_mm, marker=args.marker,
-                   first_square=args.first_square,
-                   order_overrides=_key_values(args.order, "--order"),
-                   intrinsics=args.intrinsics, distortion=args.distortion, refine=args.refine,
-                   accept_implausible=args.accept_implausible)
+    options = dict(from_arguments(args, CalibrationSettings), marker=args.marker,
+                   order_overrides=_key_values(args.order, "--order"))
     out = Path(args.out)
     images = args.folder or _key_values(args.images, "--images")
     report = dict(report_csv=Path(args.report_dir) / "cameras.csv") if args.report_dir else {}
@@ -343,23 +331,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "or a video")
     p.add_argument("--folder", help="instead of --images: a folder of <camera>.<ext> images or "
                                     "videos, or <camera>/ image folders")
-    p.add_argument("--board", type=_board, default=Board.inner_corners,
-                   help="inner corners, e.g. 7x5 (default: the paper's board, %(default)s)")
-    p.add_argument("--square-mm", type=float, default=Board.square_mm,
-                   help="square side in mm (default: the paper's board, %(default)s)")
-    p.add_argument("--first-square", choices=("auto", "black", "white"), default="auto",
-                   help="colour of the square at the board's (-x, -y) corner (auto: inferred "
-                        "from the marked views)")
     p.add_argument("--marker", help="colour of the orientation dot (blue, red, green, ...)")
     p.add_argument("--order", nargs="+", metavar="CAM=ORDER",
                    help="explicit corner order per camera: identity, rot180, flip_lr, flip_ud")
-    p.add_argument("--intrinsics", choices=("auto", "shared", "per-camera"), default="auto")
-    p.add_argument("--distortion", default="plain5")
-    p.add_argument("--refine", action="store_true", help="joint least-squares refinement")
-    p.add_argument("--accept-implausible", action="store_true",
-                   help="keep a rig that fails the plausibility checks (two cameras in one "
-                        "place, a camera on the wrong side of the board, a view far off the "
-                        "shared model) instead of stopping with an error")
+    add_arguments(p, CalibrationSettings, title="board and solver (config section "
+                  "'calibration'; the paper's board by default)")
     p.add_argument("--report-dir", help="write corners.png, rig.png and cameras.csv here")
     p.add_argument("--out", required=True, help="calibration.h5")
     p.set_defaults(func=_calibrate)

@@ -194,14 +194,14 @@ def validate_config(config: Mapping) -> dict:
     InputError
         Naming the config key and what was expected.
     """
-    from vessel4d.settings import CONFIG_SECTIONS, defaults, section_class
+    from vessel4d.settings import CONFIG_SECTIONS, config_defaults, section_class
 
     config = copy.deepcopy(dict(config))
     for section in CONFIG_SECTIONS:
         # One source for these defaults: the stage's settings dataclass.
         values = config.setdefault(section, {})
         if isinstance(values, dict):
-            for key, value in defaults(section_class(section)).items():
+            for key, value in config_defaults(section_class(section)).items():
                 values.setdefault(key, value)
     validator = _validator(_schema("config.schema.yaml"), set_defaults=True)
     errors = sorted(validator.iter_errors(config), key=lambda e: list(e.absolute_path))

@@ -62,9 +62,7 @@ properties:
       refine: {type: boolean}
       accept_implausible: {type: boolean}
       min_camera_separation_mm: {type: number, minimum: 0}
-    required: [inner_corners, square_mm, first_square, board_type, aruco_dictionary,
-               aruco_marker_mm, marker_corner, fix_aspect_ratio, video_stride, intrinsics,
-               distortion, refine, accept_implausible, min_camera_separation_mm]
+    # defaults: the settings dataclass (vessel4d.settings.CONFIG_SECTIONS)
   segmentation:
     type: object
     additionalProperties: false
