@@ -105,6 +105,29 @@ def test_constraints_pin_cpu_torch():
     assert "torch==2.13.0" in (REPO / "constraints.txt").read_text().split()
 
 
+def test_the_installed_packages_are_the_declared_ones():
+    """The environment the tests run in satisfies pyproject.toml and constraints.txt (a
+    resolver that backtracked to an older Snakemake once failed every workflow test at
+    parse time, far from the cause)."""
+    from importlib.metadata import version
+
+    import pytest
+
+    tomllib = pytest.importorskip("tomllib")  # Python >= 3.11
+
+    from packaging.requirements import Requirement
+
+    with open(REPO / "pyproject.toml", "rb") as fh:
+        project = tomllib.load(fh)["project"]
+    declared = [Requirement(r) for r in project["optional-dependencies"]["workflow"]]
+    declared += [Requirement(line) for line in (REPO / "constraints.txt").read_text().splitlines()
+                 if line.strip() and not line.startswith("#")]
+    for requirement in declared:
+        installed = version(requirement.name)
+        assert requirement.specifier.contains(installed, prereleases=True), (
+            f"{requirement.name} {installed} installed, {requirement} declared")
+
+
 def test_csv_tables_are_written_through_io_only():
     """Every CSV goes through vessel4d.io.tables (atomic, LF, fixed float format)."""
     for path in (REPO / "src" / "vessel4d").rglob("*.py"):
