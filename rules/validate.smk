@@ -75,6 +75,11 @@ rule validation_tables:
             for stem in VALIDATION_TABLES
             for ext in ("csv", "tex")
         },
+        columns=report(
+            f"{RESULTS}/tables/columns.csv",
+            caption="../workflow/report/columns.rst",
+            category="Synthetic validation tables",
+        ),
     log:
         results_path("logs/validation_tables.log"),
     params:

@@ -16,9 +16,9 @@ def _trial_rows():
         row = {"trial": f"t_{condition}_{magnitude:g}", "condition": condition,
                "magnitude_mm": magnitude, "source": "oracle", "variant": "scf",
                "cd_p2g_mm": 0.1, "cd_g2p_mm": 0.6, "cd_mm": 0.7, "cd_norm": 7.0,
-               "delta_cd_mm": 0.01, "delta_cd_rel": 0.5, "displacement_error_mm": 0.01,
-               "displacement_error_mm_abs": 0.02, "displacement_error_pct": 1.0,
-               "displacement_error_pct_abs": 2.0, "stress_bias_mpa": -0.01,
+               "delta_cd_mm": 0.01, "delta_cd_rel": 0.5, "displacement_error_mm_signed": 0.01,
+               "displacement_error_mm_abs": 0.02, "displacement_error_pct_signed": 1.0,
+               "displacement_error_pct_abs": 2.0, "stress_bias_mpa_signed": -0.01,
                "stress_bias_mpa_abs": 0.01}
         for tau in (1, 2, 3):
             row.update({f"precision_{tau}mm": 0.9 + tau / 100, f"recall_{tau}mm": 0.5 + tau / 10,
@@ -46,6 +46,27 @@ def test_table1_orders_bulk_first_then_pulls():
     t1 = tables.synthetic_validation(_trial_rows())
     assert list(t1["condition"]) == ["Bulk", "1 mm", "2 mm"]
     assert t1["precision"].tolist() == pytest.approx([0.91] * 3)
+    # The paper's columns (mean absolute over the ROIs) before the signed means.
+    assert list(t1.columns[-6:]) == ["displacement_error_mm_abs", "displacement_error_pct_abs",
+                                     "stress_bias_mpa_abs", "displacement_error_mm_signed",
+                                     "displacement_error_pct_signed", "stress_bias_mpa_signed"]
+    assert t1["stress_bias_mpa_signed"].tolist() == pytest.approx([-0.01] * 3)
+
+
+def test_every_column_of_every_table_is_defined():
+    built = {"synthetic_validation": tables.synthetic_validation(_trial_rows()),
+             "synthetic_validation_supp": tables.synthetic_validation_supp(_trial_rows()),
+             "regional_summary": tables.regional_summary(_roi_rows()),
+             "scf_ablation": tables.scf_ablation(_roi_rows())}
+    defs = tables.column_definitions(built)
+    assert len(defs) == sum(len(t.columns) for t in built.values())
+    assert defs["definition"].str.len().min() > 10
+    row = defs[(defs.table == "regional_summary") & (defs.column == "stress_mpa_3mm")].iloc[0]
+    assert "stress proxy" in row["definition"]
+    assert "mean over the ROIs of |d_ours - d_GT|" in tables.column_definition(
+        "displacement_error_mm_abs")
+    with pytest.raises(KeyError, match="no definition"):
+        tables.column_definition("mystery")
 
 
 def test_table_s1_has_three_taus_per_trial():
@@ -77,7 +98,34 @@ def test_scf_ablation_matches_scipy_and_hand_bland_altman():
 
 def test_booktabs_latex():
     tex = tables.to_booktabs(tables.synthetic_validation(_trial_rows()), caption="Table 1 & more",
-                             label="tab:x")
+                             label="tab:x", definitions=True)
     assert r"\toprule" in tex and r"\midrule" in tex and r"\bottomrule" in tex
     assert r"Table 1 \& more" in tex and r"\label{tab:x}" in tex
     assert "0.700" in tex and r"cd\_mm" in tex
+    # Every column's definition in a note under the table.
+    assert r"cd\_norm: cd\_mm divided by the median nearest-neighbour spacing" in tex
+    note = tex.index(r"stress\_bias\_mpa\_abs: stress bias (paper Table 1)")
+    assert tex.index(r"\bottomrule") < note < tex.index(r"\end{table}")
+    assert r"{\footnotesize " in tex
+
+
+def test_validation_tables_stage_writes_the_definitions(tmp_path):
+    from vessel4d.stages.validate import validation_tables
+
+    trials, rois = tmp_path / "t.csv", tmp_path / "r.csv"
+    _trial_rows().to_csv(trials, index=False)
+    _roi_rows().to_csv(rois, index=False)
+    validation_tables([trials], [rois], tmp_path / "tables")
+    columns = pd.read_csv(tmp_path / "tables" / "columns.csv")
+    table1 = pd.read_csv(tmp_path / "tables" / "synthetic_validation.csv")
+    assert list(columns[columns.table == "synthetic_validation"]["column"]) == list(table1.columns)
+    assert set(columns["table"]) == {"synthetic_validation", "synthetic_validation_supp",
+                                     "regional_summary", "scf_ablation"}
+    tex = (tmp_path / "tables" / "scf_ablation.tex").read_text()
+    assert "ba\\_bias: Bland-Altman bias" in tex and "SYNTHETIC data" in tex
+
+
+def test_latex_escape_of_every_special_character():
+    assert tables._latex_escape(r"a\b & |x| < 3 {y} 50% _ ~^$#>") == (
+        r"a\textbackslash{}b \& \textbar{}x\textbar{} \textless{} 3 \{y\} 50\% \_ "
+        r"\textasciitilde{}\textasciicircum{}\$\#\textgreater{}")

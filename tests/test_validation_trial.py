@@ -16,12 +16,25 @@ from vessel4d.validation import trial as vt
 
 def test_roi_errors_signed_and_absolute():
     out = vt.roi_errors([1.0, 2.0, 0.0], [1.1, 1.8, 0.05], [0.01, 0.02, 0.0], [0.012, 0.017, 0.001])
-    assert out["displacement_error_mm"] == pytest.approx((0.1 - 0.2 + 0.05) / 3)
+    assert out["displacement_error_mm_signed"] == pytest.approx((0.1 - 0.2 + 0.05) / 3)
     assert out["displacement_error_mm_abs"] == pytest.approx((0.1 + 0.2 + 0.05) / 3)
     # the ROI that does not move has no percentage
-    assert out["displacement_error_pct"] == pytest.approx((10.0 - 10.0) / 2)
+    assert out["displacement_error_pct_signed"] == pytest.approx((10.0 - 10.0) / 2)
     assert out["displacement_error_pct_abs"] == pytest.approx(10.0)
-    assert out["stress_bias_mpa"] == pytest.approx((0.002 - 0.003 + 0.001) / 3)
+    assert out["stress_bias_mpa_signed"] == pytest.approx((0.002 - 0.003 + 0.001) / 3)
+    assert out["stress_bias_mpa_abs"] == pytest.approx((0.002 + 0.003 + 0.001) / 3)
+
+
+def test_roi_errors_of_the_papers_table_s2_1mm_column():
+    """The paper's Table S2 at 1 mm: the signed mean of Ours - GT is -0.028 mm, the mean
+    absolute 0.045 mm, and Table 1 reports 0.047 mm: Table 1's column is the absolute one."""
+    gt = [1.023, 0.956, 0.302, 0.596, 0.821]
+    ours = [0.999, 0.922, 0.275, 0.639, 0.724]
+    out = vt.roi_errors(gt, ours, [0.005, 0.007, 0.010, 0.010, 0.008],
+                        [0.006, 0.009, 0.015, 0.016, 0.012])
+    assert out["displacement_error_mm_signed"] == pytest.approx(-0.0278)
+    assert out["displacement_error_mm_abs"] == pytest.approx(0.045)
+    assert out["stress_bias_mpa_abs"] == pytest.approx(0.0036)
 
 
 def test_geometric_metrics_of_a_known_offset():
@@ -75,7 +88,7 @@ def test_oracle_validation_shows_the_analysis_adds_little_error(oracle_run):
     rois = pd.read_csv(oracle_run / "v_rois.csv")
     assert row["source"] == "oracle" and row["condition"] == "pull"
     assert row["precision_1mm"] >= 0.99
-    assert abs(row["displacement_error_mm"]) < 0.05
+    assert row["displacement_error_mm_abs"] < 0.05
     np.testing.assert_allclose(rois["scf_displacement_mm"], rois["gt_displacement_mm"], atol=0.1)
     assert list(rois["roi"]) == ["R1", "R2", "R3", "R4", "R5"]
 

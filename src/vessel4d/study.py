@@ -641,7 +641,7 @@ class Study:
             *each("trials/{}/paraview", self.analysed),
             *each("trials/{}/clusters_t0.ply", self.analysed),
             *([p("tables/auto_curation.csv")] if self.validated else []),
-            *([p(f"tables/{s}.csv") for s in VALIDATION_TABLES]
+            *([p(f"tables/{s}.csv") for s in (*VALIDATION_TABLES, "columns")]
               if self.has_pull_validation else []),
             *([p(f"figures/{n}.png") for n in VALIDATION_FIGURES]
               if self.has_validation_figures else []),

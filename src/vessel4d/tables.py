@@ -5,7 +5,8 @@ Inputs are the per-trial tables written by :func:`vessel4d.stages.validate_trial
 ``oracle`` rows are a diagnostic of the analysis alone, never reconstruction results.
 
 - Table 1 (:func:`synthetic_validation`): CD, CD_norm, Delta CD_rel, precision at
-  1 mm, displacement error (mm, %) and stress bias per condition.
+  1 mm, displacement error (mm, %) and stress bias per condition (mean absolute over the
+  ROIs, as the paper, then the signed means).
 - Table S1 (:func:`synthetic_validation_supp`): directed and symmetric CD, CD_norm,
   Delta CD (mm, rel) and P/R/F at tau = 1, 2, 3 mm.
 - Table S2 (:func:`regional_summary`): GT vs ours max-median displacement and stress
@@ -22,6 +23,85 @@ import pandas as pd
 from vessel4d.validation import bland_altman, linear_agreement
 
 TAUS_MM = (1.0, 2.0, 3.0)
+
+#: Table 1's ROI error columns: the paper's (mean absolute over the ROIs) first, then the
+#: signed means (see :func:`vessel4d.validation.roi_errors`).
+ROI_ERROR_COLUMNS = ("displacement_error_mm_abs", "displacement_error_pct_abs",
+                     "stress_bias_mpa_abs", "displacement_error_mm_signed",
+                     "displacement_error_pct_signed", "stress_bias_mpa_signed")
+
+_MAX_MEDIAN = ("max-median ROI {quantity}: the largest over frames of the median over the "
+               "ROI's {members} (paper Eq. 11)")
+#: What every column of the validation tables means: written under each LaTeX table and
+#: to ``tables/columns.csv``. Table S2's per-pull columns are keyed by their prefix.
+COLUMN_DEFINITIONS: dict[str, str] = {
+    "source": "what was analysed: reconstruction (the 4DGS trajectories) or oracle (the "
+              "true surface points with noise, a diagnostic of the analysis alone)",
+    "trial": "trial name (trial sheet)",
+    "condition": "deformation: Bulk = rigid translation; n mm = nominal pull",
+    "cd_p2g_mm": "mean distance from each reconstructed point to the nearest ground-truth "
+                 "point at the last frame (mm)",
+    "cd_g2p_mm": "mean distance from each ground-truth point to the nearest reconstructed "
+                 "point at the last frame (mm)",
+    "cd_mm": "symmetric Chamfer distance at the last frame, cd_p2g_mm + cd_g2p_mm (mm, "
+             "paper Eq. 9)",
+    "cd_norm": "cd_mm divided by the median nearest-neighbour spacing of the ground-truth "
+               "points at frame 0 (dimensionless)",
+    "delta_cd_mm": "mean over frames t of |CD(P_t, P_t+1) - CD(G_t, G_t+1)|: temporal "
+                   "Chamfer disagreement (mm)",
+    "delta_cd_rel": "delta_cd_mm divided by the median ground-truth frame-to-frame CD "
+                    "(dimensionless)",
+    "precision": "fraction of reconstructed points closer than 1 mm (strict d < tau) to the "
+                 "ground truth at the last frame",
+    "tau_mm": "distance tolerance of precision, recall and F-score (mm)",
+    "recall": "fraction of ground-truth points closer than tau_mm to the reconstruction at "
+              "the last frame",
+    "fscore": "harmonic mean of precision and recall at tau_mm",
+    "displacement_error_mm_abs": "regional displacement error (paper Table 1): mean over "
+                                 "the ROIs of |d_ours - d_GT|, d = "
+                                 + _MAX_MEDIAN.format(quantity="displacement",
+                                                      members="vertices") + " (mm)",
+    "displacement_error_pct_abs": "mean over the ROIs that move in the ground truth of "
+                                  "|d_ours - d_GT| / d_GT (%)",
+    "stress_bias_mpa_abs": "stress bias (paper Table 1): mean over the ROIs of |s_ours - "
+                           "s_GT|, s = " + _MAX_MEDIAN.format(
+                               quantity="stress proxy", members="edges' |sigma|") + " (MPa)",
+    "displacement_error_mm_signed": "mean over the ROIs of d_ours - d_GT (mm); errors of "
+                                    "opposite sign cancel",
+    "displacement_error_pct_signed": "mean over the moving ROIs of (d_ours - d_GT) / d_GT (%)",
+    "stress_bias_mpa_signed": "mean over the ROIs of s_ours - s_GT (MPa); errors of opposite "
+                              "sign cancel",
+    "region": "ROI (R1-R5, docs/synthetic.md)",
+    "method": "GT = ground-truth mesh graph; Ours = the analysed trajectories (SCF tracks)",
+    "displacement_mm_": "max-median ROI displacement at the pull in the column name (mm)",
+    "stress_mpa_": "max-median ROI stress proxy |sigma| at the pull in the column name (MPa)",
+    "metric": "the agreed quantity: max-median ROI displacement or stress proxy",
+    "n_pairs": "ROI x pull pairs in the agreement",
+    "slope": "ordinary least-squares slope of Ours against GT",
+    "intercept": "ordinary least-squares intercept of Ours against GT (units of the metric)",
+    "r2": "coefficient of determination of that fit",
+    "ba_bias": "Bland-Altman bias: mean of Ours - GT over the pairs",
+    "lower_loa": "Bland-Altman lower limit of agreement: bias - 1.96 SD",
+    "upper_loa": "Bland-Altman upper limit of agreement: bias + 1.96 SD",
+}
+
+
+def column_definition(column: str) -> str:
+    """The definition of a validation-table column (KeyError: none written yet)."""
+    if column in COLUMN_DEFINITIONS:
+        return COLUMN_DEFINITIONS[column]
+    for prefix in ("displacement_mm_", "stress_mpa_"):
+        if column.startswith(prefix):
+            return COLUMN_DEFINITIONS[prefix]
+    raise KeyError(f"validation table column {column!r} has no definition "
+                   "(vessel4d.tables.COLUMN_DEFINITIONS)")
+
+
+def column_definitions(tables: dict[str, pd.DataFrame]) -> pd.DataFrame:
+    """``table, column, definition`` for every column of ``tables`` (name -> table)."""
+    return pd.DataFrame([{"table": name, "column": column,
+                          "definition": column_definition(column)}
+                         for name, table in tables.items() for column in table.columns])
 
 
 def condition_label(condition: str, magnitude_mm: float) -> str:
@@ -48,11 +128,7 @@ def synthetic_validation(rows: pd.DataFrame) -> pd.DataFrame:
         "condition": [condition_label(c, m) for c, m in zip(rows["condition"], rows["magnitude_mm"])],
         "cd_mm": rows["cd_mm"], "cd_norm": rows["cd_norm"], "delta_cd_rel": rows["delta_cd_rel"],
         "precision": rows["precision_1mm"],
-        "displacement_error_mm": rows["displacement_error_mm"],
-        "displacement_error_pct": rows["displacement_error_pct"],
-        "stress_bias_mpa": rows["stress_bias_mpa"],
-        "displacement_error_mm_abs": rows["displacement_error_mm_abs"],
-        "stress_bias_mpa_abs": rows["stress_bias_mpa_abs"],
+        **{name: rows[name] for name in ROI_ERROR_COLUMNS},
     })
 
 
@@ -124,13 +200,23 @@ def scf_ablation(roi_rows: pd.DataFrame, *, ddof: int = 0) -> pd.DataFrame:
     return pd.DataFrame(out)
 
 
+# Text-mode LaTeX for every character that is special or that the default (OT1) font
+# would print as another glyph (| as a dash, < and > as inverted punctuation).
+_LATEX_SPECIAL = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "_": r"\_", "#": r"\#",
+                  "$": r"\$", "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}",
+                  "^": r"\textasciicircum{}", "|": r"\textbar{}", "<": r"\textless{}",
+                  ">": r"\textgreater{}"}
+
+
 def _latex_escape(text: str) -> str:
-    return (str(text).replace("\\", r"\textbackslash{}").replace("&", r"\&").replace("%", r"\%")
-            .replace("_", r"\_").replace("#", r"\#"))
+    return "".join(_LATEX_SPECIAL.get(char, char) for char in str(text))
 
 
-def to_booktabs(table: pd.DataFrame, *, caption: str, label: str, digits: int = 3) -> str:
-    """LaTeX ``table`` with a booktabs ``tabular`` (numbers to ``digits`` decimals)."""
+def to_booktabs(table: pd.DataFrame, *, caption: str, label: str, digits: int = 3,
+                definitions: bool = False) -> str:
+    """LaTeX ``table`` with a booktabs ``tabular`` (numbers to ``digits`` decimals) and,
+    with ``definitions``, every column's definition (:func:`column_definition`) in a
+    note under it."""
     def cell(value):
         if isinstance(value, (float, np.floating)):
             return "--" if not np.isfinite(value) else f"{value:.{digits}f}"
@@ -144,5 +230,10 @@ def to_booktabs(table: pd.DataFrame, *, caption: str, label: str, digits: int = 
              r"    \midrule"]
     lines += ["    " + " & ".join(cell(v) for v in row) + r" \\"
               for row in table.itertuples(index=False)]
-    lines += [r"    \bottomrule", r"  \end{tabular}", r"\end{table}", ""]
+    lines += [r"    \bottomrule", r"  \end{tabular}"]
+    if definitions:
+        notes = "; ".join(f"{_latex_escape(c)}: {_latex_escape(column_definition(c))}"
+                          for c in table.columns)
+        lines += [r"  \par\smallskip", rf"  {{\footnotesize {notes}.\par}}"]
+    lines += [r"\end{table}", ""]
     return "\n".join(lines)

@@ -76,8 +76,8 @@ def validate_trial(
         "raw_stress_mpa": result["raw/max_median_stress_mpa"],
     })
     log.info("validation (%s, %s tracks): CD %.3f mm, precision@1mm %.3f, displacement "
-             "error %.3f mm", source, variant, row["cd_mm"], row["precision_1mm"],
-             row["displacement_error_mm"])
+             "error %.3f mm (mean absolute over the ROIs)", source, variant, row["cd_mm"],
+             row["precision_1mm"], row["displacement_error_mm_abs"])
     write_csv(pd.DataFrame([row]), out_csv)
     write_csv(per_roi, out_rois_csv)
 
@@ -101,7 +101,8 @@ _TABLES = {
 
 def validation_tables(rows: Sequence[PathLike], roi_rows: Sequence[PathLike], out_dir: PathLike,
                       *, ddof: int = 0) -> None:
-    """Tables 1, S1, S2 and S3 as CSV and LaTeX (booktabs) in ``out_dir``.
+    """Tables 1, S1, S2 and S3 as CSV and LaTeX (booktabs) in ``out_dir``, and
+    ``columns.csv`` (table, column, definition) for every column of them.
 
     ``ddof`` is the Bland-Altman SD's delta degrees of freedom (paper: 0).
     """
@@ -117,6 +118,7 @@ def validation_tables(rows: Sequence[PathLike], roi_rows: Sequence[PathLike], ou
         "scf_ablation": tables.scf_ablation(per_roi, ddof=ddof),
     }
     out = Path(out_dir)
+    write_csv(tables.column_definitions(built), out / "columns.csv")
     for stem, table in built.items():
         _, caption, label = _TABLES[stem]
         write_csv(table, out / f"{stem}.csv")
@@ -124,7 +126,8 @@ def validation_tables(rows: Sequence[PathLike], roi_rows: Sequence[PathLike], ou
         if "oracle" in sources:
             caption += " (oracle = diagnostic of the analysis alone, not a reconstruction)"
         with atomic_path(out / f"{stem}.tex") as tmp:
-            Path(tmp).write_text(tables.to_booktabs(table, caption=caption, label=label),
+            Path(tmp).write_text(tables.to_booktabs(table, caption=caption, label=label,
+                                                    definitions=True),
                                  encoding="utf-8")
 
 

@@ -92,12 +92,13 @@ def roi_errors(gt_displacement: np.ndarray, displacement: np.ndarray,
     """Condition-level ROI errors (Ours - GT), aggregated over the ROIs.
 
     Per ROI the displacement error is ``d_ours - d_gt`` (mm) and in percent of
-    ``d_gt``; the stress bias is ``s_ours - s_gt`` (MPa). The condition value is
-    reported both as the signed mean over ROIs (``displacement_error_mm``,
-    ``displacement_error_pct``, ``stress_bias_mpa``) and as the mean absolute value
-    (``..._abs``): signed errors of different ROIs can cancel. Percentages are
-    undefined for an ROI that does not move in the ground truth (d_gt = 0); they are
-    averaged over the ROIs that do (NaN if none does).
+    ``d_gt``; the stress error is ``s_ours - s_gt`` (MPa). Each is aggregated over the
+    ROIs twice: as the **mean absolute value** (``..._abs``; the paper's Table 1
+    "regional displacement error" and "stress bias", whose values are all positive while
+    its per-ROI errors in Table S2 are mostly negative) and as the **signed mean**
+    (``..._signed``; errors of opposite sign cancel). Percentages are undefined for an
+    ROI that does not move in the ground truth (d_gt = 0); they are averaged over the
+    ROIs that do (NaN if none does).
     """
     gt_displacement = np.asarray(gt_displacement, dtype=float)
     d_err = np.asarray(displacement) - gt_displacement
@@ -105,10 +106,10 @@ def roi_errors(gt_displacement: np.ndarray, displacement: np.ndarray,
     d_pct = 100.0 * d_err[moving] / gt_displacement[moving]
     s_err = np.asarray(stress) - np.asarray(gt_stress)
     return {
-        "displacement_error_mm": float(d_err.mean()),
         "displacement_error_mm_abs": float(np.abs(d_err).mean()),
-        "displacement_error_pct": float(d_pct.mean()) if moving.any() else float("nan"),
+        "displacement_error_mm_signed": float(d_err.mean()),
         "displacement_error_pct_abs": float(np.abs(d_pct).mean()) if moving.any() else float("nan"),
-        "stress_bias_mpa": float(s_err.mean()),
+        "displacement_error_pct_signed": float(d_pct.mean()) if moving.any() else float("nan"),
         "stress_bias_mpa_abs": float(np.abs(s_err).mean()),
+        "stress_bias_mpa_signed": float(s_err.mean()),
     }
