@@ -16,6 +16,7 @@ def _trial_rows():
         row = {"trial": f"t_{condition}_{magnitude:g}", "condition": condition,
                "magnitude_mm": magnitude, "source": "oracle", "variant": "scf",
                "cd_p2g_mm": 0.1, "cd_g2p_mm": 0.6, "cd_mm": 0.7, "cd_norm": 7.0,
+               "cd_norm_recon": 2.0, "gt_spacing_mm": 0.1, "recon_spacing_mm": 0.35,
                "delta_cd_mm": 0.01, "delta_cd_rel": 0.5, "displacement_error_mm_signed": 0.01,
                "displacement_error_mm_abs": 0.02, "displacement_error_pct_signed": 1.0,
                "displacement_error_pct_abs": 2.0, "stress_bias_mpa_signed": -0.01,

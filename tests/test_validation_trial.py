@@ -45,6 +45,14 @@ def test_geometric_metrics_of_a_known_offset():
     assert out["cd_mm"] == pytest.approx(0.5) and out["cd_norm"] == pytest.approx(0.5)
     assert out["delta_cd_mm"] == pytest.approx(0.0, abs=1e-12)
     assert out["precision_1mm"] == out["recall_1mm"] == 1.0
+    # A reconstruction at half the ground truth's density (a checkerboard of the grid):
+    # its own spacing is sqrt(2) mm, the ground truth's 1 mm.
+    sparse = pred[:, (np.arange(100) // 10 + np.arange(100)) % 2 == 0]
+    out = vt.geometric_metrics(sparse, gt)
+    assert out["gt_spacing_mm"] == pytest.approx(1.0)
+    assert out["recon_spacing_mm"] == pytest.approx(np.sqrt(2.0))
+    assert out["cd_norm_recon"] == pytest.approx(out["cd_mm"] / np.sqrt(2.0))
+    assert out["cd_norm"] == pytest.approx(out["cd_mm"])
 
 
 def test_gt_roi_max_medians_rigid_motion_has_zero_stress():

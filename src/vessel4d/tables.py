@@ -46,7 +46,17 @@ COLUMN_DEFINITIONS: dict[str, str] = {
     "cd_mm": "symmetric Chamfer distance at the last frame, cd_p2g_mm + cd_g2p_mm (mm, "
              "paper Eq. 9)",
     "cd_norm": "cd_mm divided by the median nearest-neighbour spacing of the ground-truth "
-               "points at frame 0 (dimensionless)",
+               "surface samples at frame 0, gt_spacing_mm (dimensionless; the paper's "
+               "definition, but our ground truth is sampled far more densely than the "
+               "paper's, so the values are not comparable with its Table 1)",
+    "cd_norm_recon": "cd_mm divided by the median nearest-neighbour spacing of the "
+                     "reconstructed points at frame 0, recon_spacing_mm (dimensionless; "
+                     "independent of the ground truth's sampling, the variant to read next "
+                     "to the paper's CD_norm)",
+    "gt_spacing_mm": "median nearest-neighbour spacing of the ground-truth surface samples "
+                     "at frame 0 (mm)",
+    "recon_spacing_mm": "median nearest-neighbour spacing of the reconstructed points at "
+                        "frame 0 (mm)",
     "delta_cd_mm": "mean over frames t of |CD(P_t, P_t+1) - CD(G_t, G_t+1)|: temporal "
                    "Chamfer disagreement (mm)",
     "delta_cd_rel": "delta_cd_mm divided by the median ground-truth frame-to-frame CD "
@@ -126,7 +136,8 @@ def synthetic_validation(rows: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame({
         "source": rows["source"], "trial": rows["trial"],
         "condition": [condition_label(c, m) for c, m in zip(rows["condition"], rows["magnitude_mm"])],
-        "cd_mm": rows["cd_mm"], "cd_norm": rows["cd_norm"], "delta_cd_rel": rows["delta_cd_rel"],
+        "cd_mm": rows["cd_mm"], "cd_norm": rows["cd_norm"],
+        "cd_norm_recon": rows["cd_norm_recon"], "delta_cd_rel": rows["delta_cd_rel"],
         "precision": rows["precision_1mm"],
         **{name: rows[name] for name in ROI_ERROR_COLUMNS},
     })
@@ -142,6 +153,8 @@ def synthetic_validation_supp(rows: pd.DataFrame, *, taus_mm=TAUS_MM) -> pd.Data
                 "condition": condition_label(row["condition"], row["magnitude_mm"]),
                 "cd_p2g_mm": row["cd_p2g_mm"], "cd_g2p_mm": row["cd_g2p_mm"],
                 "cd_mm": row["cd_mm"], "cd_norm": row["cd_norm"],
+                "cd_norm_recon": row["cd_norm_recon"], "gt_spacing_mm": row["gt_spacing_mm"],
+                "recon_spacing_mm": row["recon_spacing_mm"],
                 "delta_cd_mm": row["delta_cd_mm"], "delta_cd_rel": row["delta_cd_rel"],
                 "tau_mm": tau, "precision": row[f"precision_{tau:g}mm"],
                 "recall": row[f"recall_{tau:g}mm"], "fscore": row[f"fscore_{tau:g}mm"],

@@ -39,15 +39,22 @@ def geometric_metrics(pred_frames: np.ndarray, gt_frames: np.ndarray, *,
     -------
     dict
         ``cd_p2g_mm``, ``cd_g2p_mm``, ``cd_mm`` (their sum, Eq. 9), ``cd_norm``
-        (CD / median GT spacing at t = 0), ``delta_cd_mm``, ``delta_cd_rel`` and
+        (CD / median nearest-neighbour spacing of the GT points at t = 0, the paper's
+        definition), ``cd_norm_recon`` (CD / that spacing of the reconstructed points at
+        t = 0: our GT is sampled ~6x more densely than the paper's, whose Table S1 implies
+        0.6 mm, so ``cd_norm`` is not comparable with its ~3 and this one is closer),
+        ``gt_spacing_mm``, ``recon_spacing_mm``, ``delta_cd_mm``, ``delta_cd_rel`` and
         ``precision_<tau>mm``, ``recall_<tau>mm``, ``fscore_<tau>mm``; the non-temporal
         ones at the last frame.
     """
     last_pred, last_gt = pred_frames[-1], gt_frames[-1]
     cd = chamfer(last_pred, last_gt)
     delta_mm, delta_rel = temporal_cd_disagreement(pred_frames, gt_frames)
+    gt_spacing, recon_spacing = median_spacing(gt_frames[0]), median_spacing(pred_frames[0])
     out = {"cd_p2g_mm": cd["p2g"], "cd_g2p_mm": cd["g2p"], "cd_mm": cd["symmetric"],
-           "cd_norm": cd["symmetric"] / median_spacing(gt_frames[0]),
+           "cd_norm": cd["symmetric"] / gt_spacing,
+           "cd_norm_recon": cd["symmetric"] / recon_spacing,
+           "gt_spacing_mm": gt_spacing, "recon_spacing_mm": recon_spacing,
            "delta_cd_mm": delta_mm, "delta_cd_rel": delta_rel}
     for tau in taus_mm:
         p, r, f = precision_recall_fscore(last_pred, last_gt, tau_mm=tau)
