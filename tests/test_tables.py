@@ -14,7 +14,7 @@ def _trial_rows():
     rows = []
     for condition, magnitude in (("pull", 2.0), ("bulk", 14.0), ("pull", 1.0)):
         row = {"trial": f"t_{condition}_{magnitude:g}", "condition": condition,
-               "magnitude_mm": magnitude, "source": "oracle", "variant": "scf",
+               "magnitude_mm": magnitude, "source": "oracle", "variant": "scf", "n_frames": 12,
                "cd_p2g_mm": 0.1, "cd_g2p_mm": 0.6, "cd_mm": 0.7, "cd_norm": 7.0,
                "cd_norm_recon": 2.0, "gt_spacing_mm": 0.1, "recon_spacing_mm": 0.35,
                "delta_cd_mm": 0.01, "delta_cd_rel": 0.5, "displacement_error_mm_signed": 0.01,

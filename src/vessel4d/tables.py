@@ -39,6 +39,10 @@ COLUMN_DEFINITIONS: dict[str, str] = {
               "true surface points with noise, a diagnostic of the analysis alone)",
     "trial": "trial name (trial sheet)",
     "condition": "deformation: Bulk = rigid translation; n mm = nominal pull",
+    "n_frames": "frames of the trial; the temporal terms (delta_cd_mm, delta_cd_rel) are "
+                "means over frame-to-frame steps and depend on the step size, so compare "
+                "them at equal frame counts (the paper: about 111 per view, ~1000 frames "
+                "over nine views)",
     "cd_p2g_mm": "mean distance from each reconstructed point to the nearest ground-truth "
                  "point at the last frame (mm)",
     "cd_g2p_mm": "mean distance from each ground-truth point to the nearest reconstructed "
@@ -136,6 +140,7 @@ def synthetic_validation(rows: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame({
         "source": rows["source"], "trial": rows["trial"],
         "condition": [condition_label(c, m) for c, m in zip(rows["condition"], rows["magnitude_mm"])],
+        "n_frames": rows["n_frames"],
         "cd_mm": rows["cd_mm"], "cd_norm": rows["cd_norm"],
         "cd_norm_recon": rows["cd_norm_recon"], "delta_cd_rel": rows["delta_cd_rel"],
         "precision": rows["precision_1mm"],
@@ -151,7 +156,7 @@ def synthetic_validation_supp(rows: pd.DataFrame, *, taus_mm=TAUS_MM) -> pd.Data
             out.append({
                 "source": row["source"], "trial": row["trial"],
                 "condition": condition_label(row["condition"], row["magnitude_mm"]),
-                "cd_p2g_mm": row["cd_p2g_mm"], "cd_g2p_mm": row["cd_g2p_mm"],
+                "n_frames": row["n_frames"], "cd_p2g_mm": row["cd_p2g_mm"], "cd_g2p_mm": row["cd_g2p_mm"],
                 "cd_mm": row["cd_mm"], "cd_norm": row["cd_norm"],
                 "cd_norm_recon": row["cd_norm_recon"], "gt_spacing_mm": row["gt_spacing_mm"],
                 "recon_spacing_mm": row["recon_spacing_mm"],

@@ -53,7 +53,8 @@ def validate_trial(
                          f"{len(gt['time_s'])}")
     variant = result.attrs["primary_variant"]
     row = {"trial": trial, "condition": gt.attrs["condition"],
-           "magnitude_mm": gt.attrs["magnitude_mm"], "source": source, "variant": variant}
+           "magnitude_mm": gt.attrs["magnitude_mm"], "source": source, "variant": variant,
+           "n_frames": len(gt["time_s"])}
     row.update(vt.geometric_metrics(tr[f"{variant}/vertices"], gt["surface/points"]))
     gt_disp, gt_stress = vt.gt_roi_max_medians(
         gt["mesh/vertices"], gt["mesh/edges"], rois, youngs_modulus_mpa=youngs_modulus_mpa,
