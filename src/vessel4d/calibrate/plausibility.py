@@ -36,11 +36,13 @@ import cv2
 import numpy as np
 
 from vessel4d.calibrate.order import ORDERS, apply_order, order_handedness
+from vessel4d.calibrate.settings import CalibrationSettings
 
 __all__ = ["MIN_SEPARATION_MM", "RMS_FLOOR_PX", "RMS_RATIO", "RigProblem", "check_rig"]
 
-#: Defaults of :func:`check_rig`.
-MIN_SEPARATION_MM = 5.0
+#: Defaults of :func:`check_rig` (the separation is the study's setting, so that the CLI
+#: and the config read it without loading OpenCV).
+MIN_SEPARATION_MM = CalibrationSettings.min_camera_separation_mm
 RMS_RATIO = 3.0
 RMS_FLOOR_PX = 1.0
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from vessel4d.calibrate.board import MARKER_CORNERS, Board
-from vessel4d.calibrate.plausibility import MIN_SEPARATION_MM
 from vessel4d.settings import setting
 
 __all__ = ["CalibrationSettings", "inner_corners_argument"]
@@ -64,4 +63,4 @@ class CalibrationSettings:
         "camera on the wrong side of the board, a view far off the shared model) instead "
         "of stopping with an error")
     min_camera_separation_mm: float = setting(
-        MIN_SEPARATION_MM, "closest two camera centres may be, mm")
+        5.0, "closest two camera centres may be, mm")
