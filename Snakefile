@@ -26,3 +26,4 @@ rule all:
     default_target: True
     input:
         ALL_OUTPUTS,
+        results_path("provenance.json"),

@@ -68,3 +68,22 @@ rule study_summary:
         code=script_code("study_summary"),
     script:
         "../workflow/scripts/study_summary.py"
+
+
+rule provenance:
+    input:
+        ALL_OUTPUTS,
+    output:
+        record=results_path("provenance.json"),
+    log:
+        results_path("logs/provenance.log"),
+    params:
+        digests={
+            path.stem: script_code(path.stem)
+            for path in sorted((Path(workflow.basedir) / "workflow" / "scripts").glob("*.py"))
+        },
+        repository=workflow.basedir,
+        study=RESULTS,
+        code=script_code("provenance"),
+    script:
+        "../workflow/scripts/provenance.py"

@@ -30,8 +30,8 @@ def _box_points(pull: de.LatticePull, n: int, *, inside: bool, seed: int = 0) ->
 
 
 @pytest.mark.parametrize("n_mm", [1.0, 2.0, 3.0, 4.0, 5.0])
-def test_pull_moves_center_material_point_by_n(phantom, n_mm):
-    pull = de.make_deformation("pull", n_mm, phantom)
+def test_single_node_pull_moves_center_material_point_by_n(phantom, n_mm):
+    pull = de.make_deformation("bench-cervical", n_mm, phantom)
     assert isinstance(pull, de.LatticePull) and isinstance(pull, de.Deformation)
     center = phantom.landmarks["pull_center"][None]
     frames = de.deform_points(pull, center, 9)
@@ -64,7 +64,7 @@ def test_linear_ramp_over_frames(phantom):
         pull.displacement(verts, 1.5)
 
 
-@pytest.mark.parametrize("condition", ["pull", "bench-cervical", "bench-terminus"])
+@pytest.mark.parametrize("condition", ["bench-cervical", "bench-terminus"])
 def test_zero_outside_lattice_box(phantom, condition):
     pull = de.make_deformation(condition, None, phantom)
     outside = _box_points(pull, 20_000, inside=False)
@@ -79,7 +79,8 @@ def test_zero_outside_lattice_box(phantom, condition):
 
 
 def test_field_is_smooth_and_falls_to_zero_at_the_boundary(phantom):
-    pull = de.make_deformation("pull", 4.0, phantom)
+    pull = de.LatticePull(phantom.landmarks["pull_center"], phantom.landmarks["pull_direction"],
+                          4.0, lattice_size_mm=(32.0, 32.0, 32.0))
     h = pull.lattice_size_mm[0] / 4
     rng = np.random.default_rng(5)
     x = _box_points(pull, 5000, inside=True, seed=2)
@@ -113,8 +114,9 @@ def test_field_is_smooth_and_falls_to_zero_at_the_boundary(phantom):
     np.testing.assert_allclose(total, 1.0, atol=1e-12)
 
 
-def test_displacement_is_along_the_pull_direction(phantom):
-    pull = de.make_deformation("pull", 2.0, phantom)
+@pytest.mark.parametrize("condition", ["bench-cervical", "bench-terminus"])
+def test_single_node_displacement_is_along_the_pull_direction(phantom, condition):
+    pull = de.make_deformation(condition, 2.0, phantom)
     u = pull.displacement(phantom.vertices, 1.0)
     moving = np.linalg.norm(u, axis=1) > 0
     cross = np.cross(u[moving], phantom.landmarks["pull_direction"])
@@ -164,8 +166,9 @@ def test_bench_cervical_broader_and_larger_than_terminus(phantom):
     assert cervical[1] > terminus[1]
     assert cervical[2] > 2 * terminus[2]
     assert terminus[0] > 0
-    # Defaults: 3 mm (pull), 4 mm and 1.5 mm at the pull centre.
-    for condition, peak in (("pull", 3.0), ("bench-cervical", 4.0), ("bench-terminus", 1.5)):
+    # Defaults: 4 mm and 1.5 mm at the pull centre (the regional pull's 3 mm is its scale).
+    assert de.make_deformation("pull", None, phantom).magnitude_mm == 3.0
+    for condition, peak in (("bench-cervical", 4.0), ("bench-terminus", 1.5)):
         d = de.make_deformation(condition, None, phantom)
         u = d.displacement(phantom.landmarks["pull_center"][None], 1.0)
         assert np.linalg.norm(u) == pytest.approx(peak, abs=1e-9)
@@ -193,18 +196,20 @@ def test_lattice_node_at_center_and_validation(phantom):
         pull.displacement(np.zeros((4, 2)), 0.5)
 
 
-def test_vectorised_speed(phantom):
-    pull = de.make_deformation("pull", 2.0, phantom)
-    pts = np.random.default_rng(0).uniform(-8, 8, (1_000_000, 3)) + pull.center_mm
+@pytest.mark.parametrize("condition", ["pull", "bench-cervical"])
+def test_vectorised_speed(phantom, condition):
+    pull = de.make_deformation(condition, 2.0, phantom)
+    pts = np.random.default_rng(0).uniform(-8, 8, (1_000_000, 3)) + phantom.landmarks["R2"]
     start = time.perf_counter()
     u = pull.displacement(pts, 0.5)
     assert time.perf_counter() - start < 3.0
     assert u.shape == pts.shape
 
 
-def test_five_mm_pull_does_not_fold_the_phantom(phantom):
+@pytest.mark.parametrize("condition", ["pull", "bench-cervical"])
+def test_five_mm_pull_does_not_fold_the_phantom(phantom, condition):
     """The deformation gradient keeps a positive determinant everywhere on the mesh."""
-    pull = de.make_deformation("pull", 5.0, phantom)
+    pull = de.make_deformation(condition, 5.0, phantom)
     x = phantom.vertices
     eps = 1e-4
     jac = np.empty((len(x), 3, 3))
@@ -213,3 +218,111 @@ def test_five_mm_pull_does_not_fold_the_phantom(phantom):
         jac[:, :, k] = (pull.displacement(x + step, 1.0) - pull.displacement(x - step, 1.0)) / (2 * eps)
     det = np.linalg.det(np.eye(3) + jac)
     assert det.min() > 0.2
+
+
+# ----------------------------------------------------------------------------- regional pull
+
+
+def _dense_field(lattice: de.PlanarLattice, points: np.ndarray) -> np.ndarray:
+    """Brute force: sum over every node of the tensor-product basis (no 4 x 4 window)."""
+    nx, ny = lattice.control_mm.shape[:2]
+    gx = lattice.origin_mm[0] + lattice.spacing_mm * np.arange(nx)
+    gy = lattice.origin_mm[1] + lattice.spacing_mm * np.arange(ny)
+    bx = de.cubic_bspline((points[:, 0:1] - gx) / lattice.spacing_mm)
+    by = de.cubic_bspline((points[:, 1:2] - gy) / lattice.spacing_mm)
+    return np.einsum("ma,mb,abk->mk", bx, by, lattice.control_mm)
+
+
+def test_planar_lattice_matches_the_dense_sum_and_scales_linearly(phantom):
+    lattice = de.regional_pull()
+    rng = np.random.default_rng(3)
+    nx, ny = lattice.control_mm.shape[:2]
+    span = lattice.spacing_mm * np.array([nx - 1, ny - 1])
+    # Points over the whole grid, beyond its outer reach, and exactly on knots.
+    pts = np.c_[lattice.origin_mm + rng.uniform(-3, 1.2, (4000, 2)) * span, rng.normal(0, 5, 4000)]
+    knots = np.c_[lattice.origin_mm + lattice.spacing_mm * rng.integers(-3, nx + 3, (200, 2)),
+                  np.zeros(200)]
+    pts = np.vstack([pts, knots])
+    np.testing.assert_allclose(lattice.field(pts), _dense_field(lattice, pts), atol=1e-12)
+    far = lattice.origin_mm + span + 2 * lattice.spacing_mm + 1e-9
+    assert not lattice.field(np.array([[*far, 0.0], [lattice.origin_mm[0] - 2 * lattice.spacing_mm,
+                                                     0.0, 0.0]])).any()
+    # Constant along z; linear in magnitude and ramp fraction.
+    v = phantom.vertices[::11]
+    np.testing.assert_allclose(lattice.field(v), lattice.field(v + [0, 0, 40.0]), atol=1e-15)
+    three = de.make_deformation("pull", 3.0, phantom)
+    assert isinstance(three, de.PlanarLattice) and isinstance(three, de.Deformation)
+    np.testing.assert_allclose(three.displacement(v, 0.5), 1.5 * lattice.field(v), atol=1e-12)
+    # A uniform control grid is a translation wherever the full 4 x 4 window is inside.
+    uniform = de.PlanarLattice([0.0, 0.0], 2.0, np.broadcast_to([1.0, -2.0, 0.5], (9, 9, 3)), 2.0)
+    inner = np.c_[rng.uniform(4.0, 12.0, (500, 2)), rng.normal(size=500)]
+    np.testing.assert_allclose(uniform.displacement(inner, 1.0),
+                               np.broadcast_to([2.0, -4.0, 1.0], (500, 3)), atol=1e-12)
+
+
+def test_planar_lattice_errors_name_the_source_and_field():
+    good = de.regional_pull().to_dict()
+    assert de.PlanarLattice.from_dict(good, 2.0).magnitude_mm == 2.0
+    bad = dict(good, shape=[2, 2])
+    with pytest.raises(ValueError, match="lattice.py: not a planar lattice.*'shape' says"):
+        de.PlanarLattice.from_dict(bad, where="lattice.py")
+    with pytest.raises(ValueError, match="KeyError.*spacing_mm"):
+        de.PlanarLattice.from_dict({k: v for k, v in good.items() if k != "spacing_mm"})
+    with pytest.raises(ValueError, match="finite"):
+        de.PlanarLattice([0, 0], 1.0, np.full((2, 2, 3), np.nan))
+    with pytest.raises(ValueError, match="spacing_mm"):
+        de.PlanarLattice([0, 0], 0.0, np.zeros((2, 2, 3)))
+    with pytest.raises(ValueError, match="shape"):
+        de.PlanarLattice([0, 0], 1.0, np.zeros((2, 2)))
+
+
+def test_shipped_lattice_module_is_what_the_fitter_writes():
+    from vessel4d.synthetic import pull_fit, regional_pull_lattice
+
+    text = pull_fit.LATTICE_MODULE.read_text()
+    command = text.split("Written by ``", 1)[1].split("``", 1)[0]
+    assert command.startswith("python -m vessel4d.synthetic.pull_fit")
+    assert pull_fit.lattice_module_text(de.regional_pull(), command=command) == text
+    assert regional_pull_lattice.LATTICE == de.regional_pull().to_dict()
+
+
+def _regional_response(phantom, magnitude_mm: float, n_frames: int = 6):
+    from vessel4d.io.regions import Roi
+    from vessel4d.validation.trial import gt_roi_max_medians
+
+    rois = [Roi(r["name"], r["label"], tuple(r["center_mm"]), r["radius_mm"])
+            for r in ph.roi_definitions(phantom)]
+    frames = de.deform_points(de.make_deformation("pull", magnitude_mm, phantom),
+                              phantom.vertices, n_frames)
+    return gt_roi_max_medians(frames, phantom.edges, rois)
+
+
+def test_regional_pull_reproduces_the_papers_ground_truth_response(phantom):
+    """Issue 17: each ROI within 15 % of Table S2's GT displacement per mm, stress at
+    5 mm within a factor 1.5, measured by the validation's own GT metric on the mesh."""
+    from vessel4d.validation import paper
+
+    disp_1, stress_1 = _regional_response(phantom, 1.0)
+    disp_5, stress_5 = _regional_response(phantom, 5.0)
+    target_d = paper.gt_displacement_per_mm()
+    target_s = paper.gt_stress_at(5.0)
+    np.testing.assert_allclose(disp_1, target_d, rtol=0.15)
+    np.testing.assert_allclose(disp_5 / 5.0, target_d, rtol=0.15)
+    ratio = stress_5 / target_s
+    assert np.all((ratio > 1 / 1.5) & (ratio < 1.5)), ratio
+    # Every ROI moves, so no (0, 0) agreement pairs (the old pull left R5 still); the
+    # regional order of the paper holds: R1 > R2 > R5 > R4 > R3.
+    assert disp_1.min() > 0.2
+    assert list(np.argsort(-disp_1)) == [0, 1, 4, 3, 2]
+    # Small strain everywhere on the vessel, not only in the ROIs (the paper's pull
+    # carries the M1/M2 region along): at 5 mm the median edge changes its length by
+    # < 6 %, 99 % of the edges by < 16 %, none by 20 %.
+    frames = de.deform_points(de.make_deformation("pull", 5.0, phantom), phantom.vertices, 2)
+    i, j = phantom.edges.T
+    strain = np.abs(np.linalg.norm(frames[1, i] - frames[1, j], axis=1)
+                    / np.linalg.norm(frames[0, i] - frames[0, j], axis=1) - 1.0)
+    assert np.median(strain) < 0.06 and np.percentile(strain, 99) < 0.16 and strain.max() < 0.2
+    # The rig's tubing holds the vessel ends: they move < 0.25 mm per mm of pull.
+    from vessel4d.synthetic.pull_fit import vessel_ends
+    ends = np.linalg.norm(de.regional_pull().field(vessel_ends(phantom)), axis=1)
+    assert ends.max() < 0.25, ends

@@ -87,7 +87,12 @@ def test_oracle_source_follows_the_ground_truth(oracle_run):
     gt = read_artifact(oracle_run / "synth" / "gt.h5", "synthetic-gt")
     assert traj.attrs["source_format"] == "oracle"
     moved = traj["positions"][-1] - traj["positions"][0]
-    assert 2.5 < np.linalg.norm(moved, axis=1).max() < 3.3  # the 3 mm pull, plus noise
+    # The 3 mm pull's largest displacement on the surface, plus the oracle's 0.01 mm noise.
+    from vessel4d.synthetic.deform import regional_pull
+    from vessel4d.synthetic.phantom import build_phantom
+
+    peak = 3.0 * np.linalg.norm(regional_pull().field(build_phantom().vertices), axis=1).max()
+    assert 0.9 * peak < np.linalg.norm(moved, axis=1).max() < peak + 0.1
     assert np.allclose(traj["time_s"], gt["time_s"])
 
 

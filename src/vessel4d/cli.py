@@ -106,6 +106,24 @@ def _inspect(args) -> None:
     run_stage(lambda path: print(describe_artifact(path)), args.artifact)
 
 
+def _docs(args) -> None:
+    from vessel4d import docs
+
+    def regenerate(root):
+        changed = docs.generate(root)
+        for path in changed:
+            print(f"vessel4d docs: rewrote {path}")
+        if not changed:
+            print("vessel4d docs: every generated block is up to date")
+        stale = docs.stale_blocks(root)
+        for line in stale:
+            print(f"vessel4d docs: still older than its code: {line}")
+        if stale:
+            raise SystemExit(1)
+
+    run_stage(regenerate, args.root)
+
+
 def _key_values(items, what: str) -> dict[str, str]:
     """['cam1=a.png', ...] -> {'cam1': 'a.png'}; a malformed item is a usage error."""
     pairs = {}
@@ -417,6 +435,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="folder for paraview/ and clusters_t0.ply "
                                  "(default: <results>/trials/TRIAL, where the workflow puts them)")
     p.set_defaults(func=_export_vtk)
+
+    p = sub.add_parser("docs", help="rewrite the documented results (README.md, docs/) from "
+                                    "results/ (vessel4d.docs)")
+    p.add_argument("--root", default=".", help="the repository root (default: .)")
+    p.set_defaults(func=_docs)
 
     _editor_parser(sub, "curate", "browser editor of a trial's curation file (t = 0 graph; "
                                   "docs/editor.md)")

@@ -28,6 +28,7 @@ __all__ = [
     "plot_graph_maps",
     "plot_heatmaps",
     "plot_regional_bars",
+    "plot_regional_response",
     "plot_stress_histogram",
 ]
 
@@ -773,6 +774,77 @@ def plot_regional_bars(rois, groups, path, *, quantity: str, unit: str, title: s
             ax.legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), ncols=min(G, 5),
                       frameon=False, borderaxespad=0.2)
             fig.suptitle(plot_title(title, synthetic))
+            save_png(fig, path, dpi)
+        finally:
+            plt.close(fig)
+
+
+# ------------------------------------------------------- ground-truth response
+
+
+def plot_regional_response(magnitudes_mm, ours, reference, path, *, rois, title: str,
+                           reference_label: str = "paper (Table S2 GT)",
+                           synthetic: bool = True, dpi: int = DPI) -> None:
+    """Regional response to the pull: our values against a reference, per ROI.
+
+    Two panels (max-median displacement, mm; stress proxy, MPa) against the nominal
+    pull; one colour per ROI, ours as solid lines with markers, the reference dashed.
+
+    Parameters
+    ----------
+    magnitudes_mm : array_like, shape (M,)
+        Nominal pulls (mm), increasing.
+    ours, reference : mapping with ``"displacement"`` and ``"stress"``, each (R, M)
+        Max-median ROI displacement (mm) and stress proxy (MPa); NaN draws nothing.
+    path : path-like
+        PNG to write.
+    rois : sequence of str, length R
+    title : str
+    reference_label : str
+    synthetic : bool
+        Prefix the title with ``"SYNTHETIC: "``.
+    dpi : int
+
+    Raises
+    ------
+    ValueError
+        (:class:`~vessel4d.errors.InputError`) on shapes that do not match.
+    """
+    m = _vector(magnitudes_mm, "magnitudes_mm")
+    rois = [str(r) for r in rois]
+    data = {}
+    for who, values in (("ours", ours), ("reference", reference)):
+        for key in ("displacement", "stress"):
+            arr = np.asarray(values[key], dtype=np.float64)
+            if arr.shape != (len(rois), len(m)):
+                raise InputError(f"{who} {key} must have shape ({len(rois)}, {len(m)}) "
+                                 f"(ROIs x pulls), got {arr.shape}")
+            data[who, key] = arr
+    plt = pyplot()
+    with plt.rc_context(RC_PARAMS):
+        fig, axes = plt.subplots(1, 2, figsize=(_PAGE_WIDTH_IN, 3.0), dpi=dpi,
+                                 layout="constrained")
+        try:
+            for ax, key, label in ((axes[0], "displacement", "max-median displacement (mm)"),
+                                   (axes[1], "stress", r"max-median stress proxy $|\sigma|$ (MPa)")):
+                for r, name in enumerate(rois):
+                    color = f"C{r % 10}"
+                    ax.plot(m, data["ours", key][r], "-o", color=color, ms=4, lw=1.4,
+                            label=f"{name} ours")
+                    ax.plot(m, data["reference", key][r], "--", color=color, lw=1.0,
+                            label=f"{name} {reference_label}")
+                ax.set_xlabel("nominal pull (mm)")
+                ax.set_ylabel(label)
+                ax.set_xticks(m)
+                ax.set_ylim(bottom=0.0)
+                ax.grid(alpha=0.3)
+            # One legend: colours are ROIs, line style tells ours from the reference.
+            handles = [plt.Line2D([], [], color=f"C{r % 10}", lw=2) for r in range(len(rois))]
+            handles += [plt.Line2D([], [], color="0.3", ls="-", marker="o", ms=4),
+                        plt.Line2D([], [], color="0.3", ls="--")]
+            axes[1].legend(handles, rois + ["ours", reference_label], fontsize=7,
+                           loc="upper left", ncols=2)
+            fig.suptitle(plot_title(title, synthetic, width=90), fontsize=9)
             save_png(fig, path, dpi)
         finally:
             plt.close(fig)

@@ -51,7 +51,7 @@ VALIDATION_FIGURES = [
     "agreement_stress_no_scf", "heatmaps", "bulk_control_displacement",
     "bulk_control_stress", "bulk_stress_histogram", "pulling_maps_displacement",
     "pulling_maps_stress", "regional_bars_displacement", "regional_bars_stress",
-    "scf_stress_maps",
+    "scf_stress_maps", "gt_regional_response",
 ]
 CONDITION_TABLES = ["condition_summary.csv", "condition_summary.tex", "condition_pairs.csv"]
 CONDITION_FIGURES = ["condition_bars_displacement", "condition_bars_stress",

@@ -42,6 +42,27 @@ def _last_frame_maps(metrics_path, gt_path, variant):
     return ours, truth, gt.attrs
 
 
+def _gt_regional_response(per_roi: pd.DataFrame, path: Path) -> None:
+    """Our phantom's GT response to the pull sweep against the paper's Table S2 GT."""
+    from vessel4d import figures
+    from vessel4d.validation import paper
+
+    pulls = per_roi[per_roi["condition"] == "pull"]
+    pulls = pulls.assign(magnitude_mm=pulls["magnitude_mm"].astype(float))
+    magnitudes = sorted(set(pulls["magnitude_mm"].astype(float)))
+    rois = list(dict.fromkeys(pulls["roi"]))
+    ours = {key: pulls.pivot_table(index="roi", columns="magnitude_mm", values=column,
+                                   aggfunc="first").reindex(index=rois, columns=magnitudes).to_numpy()
+            for key, column in (("displacement", "gt_displacement_mm"), ("stress", "gt_stress_mpa"))}
+    reference = {}
+    for key, table in (("displacement", paper.TABLE_S2_GT_DISPLACEMENT_MM),
+                       ("stress", paper.TABLE_S2_GT_STRESS_MPA)):
+        full = pd.DataFrame(table, index=list(paper.ROI_NAMES), columns=list(paper.PULL_MAGNITUDES_MM))
+        reference[key] = full.reindex(index=rois, columns=magnitudes).to_numpy()
+    figures.plot_regional_response(magnitudes, ours, reference, path, rois=rois,
+                                   title="ground-truth regional response of the pull sweep")
+
+
 def validation_figures(metrics_paths: Sequence[PathLike], gt_paths: Sequence[PathLike],
                        roi_tables: Sequence[PathLike], heatmap_csv: PathLike,
                        out_dir: PathLike, *, ddof: int = 0) -> None:
@@ -63,6 +84,8 @@ def validation_figures(metrics_paths: Sequence[PathLike], gt_paths: Sequence[Pat
                 ref, meas, labels, out / f"agreement_{quantity}_{suffix}.png",
                 quantity=f"max-median {quantity}", unit=unit, ddof=ddof,
                 title=f"{quantity} agreement, {label} ({source})")
+
+    _gt_regional_response(per_roi, out / "gt_regional_response.png")
 
     heat = pd.read_csv(heatmap_csv)
     order = list(dict.fromkeys(heat["ground_truth"]))

@@ -8,12 +8,19 @@ at the last frame.
 Conditions (``make_deformation``):
 
 - ``bulk``: rigid translation along +x (the zero-stress control; default 14 mm);
-- ``pull``: localized lattice pull at the M1/M2 bifurcation, back along M1 towards
-  the ICA (stent-retriever pull; 32 mm lattice; ``n`` mm peak, default 3 mm);
-- ``bench-cervical``: the same pull with a broad 40 mm lattice and a larger default
+- ``pull``: the regional pull of the paper's synthetic sweep (stent retriever at the
+  M1/M2 bifurcation pulled back along M1 towards the ICA; default 3 mm): a planar
+  lattice (:class:`PlanarLattice`) whose control displacements are fitted to the
+  paper's ground-truth regional response (Table S2: the M1/M2 region carried along
+  with small strain, R3 moving a third of R2) and shipped in
+  :mod:`vessel4d.synthetic.regional_pull_lattice` (:mod:`vessel4d.synthetic.pull_fit`
+  writes it; a module rather than a data file so that the code digests of
+  :mod:`vessel4d.provenance`, and with them Snakemake's rerun triggers and cache, see it);
+- ``bench-cervical``: a single-node lattice pull at the bifurcation (:class:`LatticePull`)
+  with a broad 40 mm lattice and a larger default
   (4 mm), standing in for the aspiration catheter placed in the cervical ICA (the
   vessel is unsupported over a long length, so a large region moves);
-- ``bench-terminus``: the same pull with a 14 mm lattice and a smaller default
+- ``bench-terminus``: the single-node pull with a 14 mm lattice and a smaller default
   (1.5 mm), standing in for the catheter at the ICA terminus (the vessel is supported
   up to the terminus, so the motion stays local).
 """
@@ -21,6 +28,7 @@ Conditions (``make_deformation``):
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -34,7 +42,7 @@ DEFAULT_MAGNITUDE_MM = {"bulk": 14.0, "pull": 3.0, "bench-cervical": 4.0, "bench
 def default_variant(condition: str) -> str:
     """Rendered variant of a condition when none is given: benchtop clutter for bench-*."""
     return "benchtop" if str(condition).startswith("bench") else "clean"
-LATTICE_SIZE_MM = {"pull": 32.0, "bench-cervical": 40.0, "bench-terminus": 14.0}
+LATTICE_SIZE_MM = {"bench-cervical": 40.0, "bench-terminus": 14.0}
 
 
 @runtime_checkable
@@ -244,6 +252,130 @@ class LatticePull:
         return (f * w)[:, None] * self._control_mm[None, :]
 
 
+@dataclass(frozen=True, eq=False)
+class PlanarLattice:
+    """Free-form deformation by a planar lattice of displaced control nodes.
+
+    Nodes lie on a regular x-y grid, node ``(i, j)`` at
+    ``origin_mm + spacing_mm * (i, j)``; the field is the tensor-product uniform
+    (unclamped) cubic B-spline of their displacements and does not vary along z (the
+    phantom is nearly planar, 7 mm thick against 45 x 50 mm, so a single layer of
+    nodes in z describes a pull in its plane):
+
+        u(X, f) = f * magnitude_mm * sum_ij c_ij B((x - x_i) / h) B((y - y_j) / h)
+
+    with ``c_ij`` the control displacement per unit magnitude (mm per mm of pull). Each
+    node reaches ``2 h``; beyond the grid's outermost reach the field is exactly 0.
+
+    Attributes
+    ----------
+    origin_mm : ndarray, shape (2,)
+        x, y of node ``(0, 0)`` (mm).
+    spacing_mm : float
+        Node spacing ``h`` (mm).
+    control_mm : ndarray, shape (nx, ny, 3)
+        Control displacements per unit magnitude (mm/mm).
+    magnitude_mm : float
+        Nominal pull ``n`` (mm): every displacement scales with it.
+    """
+
+    origin_mm: np.ndarray
+    spacing_mm: float
+    control_mm: np.ndarray
+    magnitude_mm: float = 1.0
+
+    def __post_init__(self):
+        origin = np.asarray(self.origin_mm, dtype=np.float64).reshape(2)
+        control = np.asarray(self.control_mm, dtype=np.float64)
+        if control.ndim != 3 or control.shape[2] != 3 or min(control.shape[:2]) < 1:
+            raise ValueError(f"control_mm must have shape (nx, ny, 3), got {control.shape}")
+        if not np.all(np.isfinite(control)):
+            raise ValueError("control_mm must be finite")
+        if not float(self.spacing_mm) > 0:
+            raise ValueError(f"spacing_mm must be > 0, got {self.spacing_mm}")
+        for name, value in (("origin_mm", origin), ("control_mm", control)):
+            value = np.array(value)
+            value.setflags(write=False)
+            object.__setattr__(self, name, value)
+        object.__setattr__(self, "spacing_mm", float(self.spacing_mm))
+        object.__setattr__(self, "magnitude_mm", float(self.magnitude_mm))
+
+    def scaled(self, magnitude_mm: float) -> "PlanarLattice":
+        """The same lattice at nominal pull ``magnitude_mm`` (mm)."""
+        return PlanarLattice(self.origin_mm, self.spacing_mm, self.control_mm, magnitude_mm)
+
+    def field(self, points_mm: np.ndarray) -> np.ndarray:
+        """Displacement per unit magnitude (mm/mm), shape (M, 3), at rest points (M, 3)."""
+        p = _as_points(points_mm)
+        nx, ny = self.control_mm.shape[:2]
+        s = (p[:, :2] - self.origin_mm) / self.spacing_mm
+        # The four nodes per axis whose bases can be non-zero: floor(s) - 1 .. floor(s) + 2.
+        base = np.floor(s).astype(np.int64) - 1
+        offsets = np.arange(4)
+        ix = base[:, 0:1] + offsets
+        iy = base[:, 1:2] + offsets
+        wx = cubic_bspline(s[:, 0:1] - ix) * ((ix >= 0) & (ix < nx))
+        wy = cubic_bspline(s[:, 1:2] - iy) * ((iy >= 0) & (iy < ny))
+        ix, iy = np.clip(ix, 0, nx - 1), np.clip(iy, 0, ny - 1)
+        out = np.zeros((len(p), 3))
+        # 16 gathers of (M, 3) rather than one of (M, 4, 4, 3): a quarter of the memory.
+        for a in range(4):
+            for b in range(4):
+                out += (wx[:, a] * wy[:, b])[:, None] * self.control_mm[ix[:, a], iy[:, b]]
+        return out
+
+    def displacement(self, points_mm: np.ndarray, fraction: float) -> np.ndarray:
+        """Displacement (mm) of rest points.
+
+        Parameters
+        ----------
+        points_mm : ndarray, shape (M, 3)
+            Rest (material) positions (mm).
+        fraction : float
+            Ramp fraction in [0, 1].
+
+        Returns
+        -------
+        u : ndarray of float64, shape (M, 3)
+            ``fraction * magnitude_mm * field(points_mm)`` (mm).
+        """
+        f = _check_fraction(fraction)
+        return (f * self.magnitude_mm) * self.field(points_mm)
+
+    def to_dict(self) -> dict:
+        """Plain-data description (the layout of ``regional_pull_lattice.LATTICE``)."""
+        return {"kind": "planar-cubic-bspline-lattice", "units": "mm; control in mm per mm of pull",
+                "origin_mm": [float(x) for x in self.origin_mm], "spacing_mm": self.spacing_mm,
+                "shape": list(self.control_mm.shape[:2]),
+                "control_mm": self.control_mm.tolist()}
+
+    @classmethod
+    def from_dict(cls, doc, magnitude_mm: float = 1.0, *, where: str = "lattice") -> "PlanarLattice":
+        """A lattice from :meth:`to_dict`'s layout at nominal pull ``magnitude_mm``.
+
+        Raises
+        ------
+        ValueError
+            Naming ``where`` and the missing or malformed field.
+        """
+        try:
+            control = np.asarray(doc["control_mm"], dtype=np.float64)
+            if list(control.shape[:2]) != list(doc["shape"]):
+                raise ValueError(f"control_mm has shape {control.shape}, 'shape' says {doc['shape']}")
+            return cls(doc["origin_mm"], doc["spacing_mm"], control, magnitude_mm)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"{where}: not a planar lattice ({type(exc).__name__}: {exc})") from exc
+
+
+@lru_cache(maxsize=1)
+def regional_pull() -> PlanarLattice:
+    """The fitted ``pull`` lattice per mm of pull (cached)."""
+    from vessel4d.synthetic import regional_pull_lattice
+
+    return PlanarLattice.from_dict(regional_pull_lattice.LATTICE,
+                                   where=regional_pull_lattice.__name__)
+
+
 def make_deformation(condition: str, magnitude_mm: float | None = None,
                      phantom: Phantom | None = None) -> Deformation:
     """The known motion of one experimental condition.
@@ -255,20 +387,24 @@ def make_deformation(condition: str, magnitude_mm: float | None = None,
     magnitude_mm : float, optional
         Peak displacement (mm) at the last frame; ``None`` takes
         ``DEFAULT_MAGNITUDE_MM[condition]``. For the lattice conditions this is the
-        displacement of the material point at ``phantom.landmarks["pull_center"]``.
+        nominal pull: for ``pull`` the fitted field's scale (Table S2's response per mm),
+        for the ``bench-*`` conditions the displacement of the material point at
+        ``phantom.landmarks["pull_center"]``.
     phantom : Phantom, optional
         Supplies ``pull_center`` and ``pull_direction``; ``None`` uses the default
         ``build_phantom()`` (cached).
 
     Returns
     -------
-    deformation : BulkTranslation or LatticePull
+    deformation : BulkTranslation, PlanarLattice or LatticePull
     """
     if condition not in CONDITIONS:
         raise ValueError(f"unknown condition {condition!r}; expected one of {CONDITIONS}")
     magnitude = DEFAULT_MAGNITUDE_MM[condition] if magnitude_mm is None else float(magnitude_mm)
     if condition == "bulk":
         return BulkTranslation(np.array([magnitude, 0.0, 0.0]))
+    if condition == "pull":
+        return regional_pull().scaled(magnitude)
     if phantom is None:
         phantom = build_phantom()
     size = LATTICE_SIZE_MM[condition]

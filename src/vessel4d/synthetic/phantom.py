@@ -100,7 +100,13 @@ _RADIUS_M2_INFERIOR_MM = 1.1
 _RADIUS_LOOP_MM = 1.0
 _TAPER_MM = 4.0          # length of each smooth radius transition
 _SAMPLE_MM = 0.1         # centreline sample spacing (distance field is exact per segment)
-_R3_R4_OFFSET_MM = 5.5   # proximal M2 ROI centres: arc length from the bifurcation
+# Proximal M2 ROI centres: arc length (mm) from the bifurcation. R3 sits 7 mm down the
+# inferior M2 so that its 3 mm sphere does not overlap R2's (at 5.5 mm the centres were
+# 5.5 mm apart, closer than the 6 mm diameter) and so that the paper's drop from R2's
+# 0.96 to R3's 0.30 mm/mm of pull (Table S2) fits in a smooth field of small strain
+# (docs/synthetic.md).
+_R3_OFFSET_MM = 7.0
+_R4_OFFSET_MM = 5.5
 _PULL_OFFSET_MM = 1.0    # pull centre: just distal of the bifurcation on the M1 axis
 
 
@@ -223,8 +229,8 @@ def _centerlines(*, spacing_mm: float = _SAMPLE_MM) -> tuple[dict, dict, dict]:
     landmarks = {
         "R1": _point_at(m1, s_m1, 0.5 * s_m1[-1]),
         "R2": bifurcation.copy(),
-        "R3": _point_at(inf, s_inf, _R3_R4_OFFSET_MM),
-        "R4": _point_at(sup, s_sup, _R3_R4_OFFSET_MM),
+        "R3": _point_at(inf, s_inf, _R3_OFFSET_MM),
+        "R4": _point_at(sup, s_sup, _R4_OFFSET_MM),
         "R5": terminus.copy(),
         "ica_terminus": terminus.copy(),
         "bifurcation": bifurcation.copy(),

@@ -1,0 +1,361 @@
+"""Documented results, generated from ``results/`` (``vessel4d docs``).
+
+Every number in README.md and docs/ that describes a result of ours is written by this
+module between markers in the Markdown::
+
+    <!-- generated: NAME -->
+    ... (a table or list, then a provenance line) ...
+    <!-- /generated: NAME -->
+
+and never by hand. Each block ends with the commit and machine its results were measured
+on (``results/provenance.json``, :mod:`vessel4d.stages.provenance`) and, in an HTML
+comment, the code digests of the workflow scripts that made them. :func:`stale_blocks`
+compares those digests with today's code; ``tests/test_docs.py`` fails on a block older
+than its code, so a documented number cannot silently go stale. Regenerate with::
+
+    snakemake --cores 2                                   # the default study -> results/
+    snakemake --cores 2 --configfile config/oracle.yaml   # the oracle sweep -> results/oracle/
+    vessel4d docs                                         # rewrite the blocks
+
+A block whose results folder is missing is left as it is (and said so).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import os
+import re
+import shutil
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from vessel4d.errors import InputError
+from vessel4d.validation import paper
+
+_BEGIN = "<!-- generated: {name} -->"
+_END = "<!-- /generated: {name} -->"
+_BLOCK = re.compile(r"<!-- generated: (?P<name>[\w-]+) -->\n(?P<body>.*?)<!-- /generated: (?P=name) -->",
+                    re.S)
+_DIGESTS = re.compile(r"<!-- code digests: (?P<json>\{.*?\}) -->")
+_FINISHED = re.compile(r"(\w+) finished in ([0-9.]+) s")
+_PSNR = re.compile(r"PSNR \(masked\) median ([0-9.]+) dB")
+
+# The workflow scripts whose code makes a reconstructed and validated synthetic trial.
+PIPELINE_SCRIPTS = ("synthesize", "calibrate", "ingest", "segment", "prepare_views", "reconstruct",
+                    "cluster", "build_graph", "curate", "track", "metrics", "validate_trial")
+ORACLE_SCRIPTS = ("synthesize", "oracle_trajectories", "cluster", "build_graph", "curate", "track",
+                  "metrics", "validate_trial")
+
+
+@dataclass(frozen=True)
+class Block:
+    """One generated Markdown block.
+
+    Attributes
+    ----------
+    name : str
+        Marker name (``[\\w-]+``).
+    results : str
+        Results folder it is made from, relative to the repository root.
+    scripts : tuple of str
+        Workflow scripts whose code digests the block records.
+    render : callable
+        ``render(results_dir) -> markdown`` (without the provenance line).
+    """
+
+    name: str
+    results: str
+    scripts: tuple[str, ...]
+    render: Callable[[Path], str]
+
+
+# ----------------------------------------------------------------------------- reading
+
+
+def read_provenance(results: Path) -> dict:
+    """``results/provenance.json`` (written by the workflow's last job)."""
+    path = results / "provenance.json"
+    try:
+        record = json.loads(path.read_text())
+        record["code"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise InputError(f"{path}: no provenance record of a finished study ({exc}); run the "
+                         f"study to the end first") from exc
+    return record
+
+
+def _validation_rows(results: Path, variant: str = "scf") -> pd.DataFrame:
+    paths = sorted((results / "validation").glob("*.csv"))
+    rows = [pd.read_csv(p) for p in paths
+            if not p.stem.endswith(("_rois", "_front", "_curation"))]
+    if not rows:
+        raise InputError(f"{results / 'validation'}: no validation rows")
+    table = pd.concat(rows, ignore_index=True)
+    return table[table["variant"] == variant].set_index("trial")
+
+
+def _roi_rows(results: Path) -> pd.DataFrame:
+    paths = sorted((results / "validation").glob("*_rois.csv"))
+    if not paths:
+        raise InputError(f"{results / 'validation'}: no per-ROI validation tables")
+    return pd.concat([pd.read_csv(p) for p in paths], ignore_index=True)
+
+
+def stage_log(results: Path, trial: str, stage: str) -> dict:
+    """Wall time (s) and masked PSNR (dB) a stage's log reports (NaN when absent)."""
+    path = results / "logs" / trial / f"{stage}.log"
+    text = path.read_text() if path.is_file() else ""
+    finished = [float(m.group(2)) for m in _FINISHED.finditer(text)]
+    psnr = _PSNR.findall(text)
+    return {"seconds": finished[-1] if finished else np.nan,
+            "psnr_db": float(psnr[-1]) if psnr else np.nan}
+
+
+def _order(trials) -> list[str]:
+    """Bulk first, then pulls by magnitude, then the rest in name order."""
+    def key(t):
+        m = re.fullmatch(r"synth_pull_(\d+(?:\.\d+)?)mm", t)
+        return (0 if t == "synth_bulk" else 1 if m else 2, float(m.group(1)) if m else 0.0, t)
+    return sorted(trials, key=key)
+
+
+# ----------------------------------------------------------------------------- renderers
+
+
+def _f(value, digits: int, *, sign: bool = False) -> str:
+    if value is None or not np.isfinite(value):
+        return "n/a"
+    return f"{value:+.{digits}f}" if sign else f"{value:.{digits}f}"
+
+
+def trial_table(results: Path, trials: Sequence[str] | None = None) -> str:
+    """Per-trial accuracy of a reconstructed (or oracle) validation sweep."""
+    rows = _validation_rows(results)
+    rois = _roi_rows(results)
+    trials = _order(rows.index if trials is None else trials)
+    lines = ["| trial | precision at 1 mm | CD (mm) | worst ROI displacement error (mm) | "
+             "median \\|sigma_e\\| last frame (MPa) | masked PSNR (dB) | reconstruct (s) |",
+             "|---|---|---|---|---|---|---|"]
+    for trial in trials:
+        row = rows.loc[trial]
+        mine = rois[rois["trial"] == trial]
+        error = mine["scf_displacement_mm"] - mine["gt_displacement_mm"]
+        worst = int(np.argmax(np.abs(error.to_numpy())))
+        log = stage_log(results, trial, "reconstruct")
+        lines.append(
+            f"| `{trial}` | {_f(row['precision_1mm'], 3)} | {_f(row['cd_mm'], 2)} | "
+            f"{_f(error.iloc[worst], 2, sign=True)} ({mine['roi'].iloc[worst]}) | "
+            f"{_f(row['edge_stress_median_mpa'], 4)} | {_f(log['psnr_db'], 1)} | "
+            f"{_f(log['seconds'], 0)} |")
+    return "\n".join(lines) + "\n"
+
+
+def agreement_list(results: Path) -> str:
+    """Table S3 (agreement over the pull ROI pairs) beside the paper's."""
+    table = pd.read_csv(results / "tables" / "scf_ablation.csv")
+    lines = []
+    for _, row in table.iterrows():
+        unit = "mm" if row["metric"].startswith("Displacement") else "MPa"
+        ref = paper.TABLE_S3.get((row["metric"], row["condition"]))
+        ours = (f"slope {row['slope']:.3f}, intercept {row['intercept']:+.3f} {unit}, "
+                f"R^2 {row['r2']:.3f}, Bland-Altman bias {row['ba_bias']:+.3f} {unit}, limits "
+                f"{row['lower_loa']:+.3f} to {row['upper_loa']:+.3f} {unit}")
+        theirs = ("" if ref is None else
+                  f" (paper: {ref[0]:.3f}, {ref[1]:+.3f}, {ref[2]:.3f}, {ref[3]:+.3f}, "
+                  f"{ref[4]:+.3f} to {ref[5]:+.3f})")
+        lines.append(f"- {row['metric']}, {row['condition']}, {int(row['n_pairs'])} pairs: "
+                     f"{ours}{theirs}.")
+    return "\n".join(lines) + "\n"
+
+
+def bulk_line(results: Path) -> str:
+    """The bulk control's edge stress at the last frame (the paper's Fig. 5 numbers)."""
+    rows = _validation_rows(results)
+    bulk = rows[rows["condition"] == "bulk"]
+    if bulk.empty:
+        return ""
+    row = bulk.iloc[0]
+    return (f"- Bulk control ({bulk.index[0]}): median edge \\|sigma_e\\| "
+            f"{row['edge_stress_median_mpa']:.4f} MPa, 90th percentile "
+            f"{row['edge_stress_p90_mpa']:.4f} MPa at the last frame (paper: median ~0, "
+            f"90th percentile 0.028 MPa).\n")
+
+
+def regional_response_table(results: Path) -> str:
+    """Our phantom's GT regional response (per mm, stress at each pull) against Table S2."""
+    rois = _roi_rows(results)
+    pulls = rois[rois["condition"] == "pull"].assign(
+        magnitude_mm=lambda d: d["magnitude_mm"].astype(float))
+    magnitudes = sorted(set(pulls["magnitude_mm"]))
+    if not magnitudes:
+        raise InputError(f"{results}: no pull trials in the validation tables")
+    names = list(paper.ROI_NAMES)
+    disp = pulls.pivot_table(index="roi", columns="magnitude_mm", values="gt_displacement_mm",
+                             aggfunc="first").reindex(names)
+    stress = pulls.pivot_table(index="roi", columns="magnitude_mm", values="gt_stress_mpa",
+                               aggfunc="first").reindex(names)
+    largest = max(magnitudes)
+    per_mm = (disp / np.asarray(magnitudes)[None, :]).mean(axis=1)
+    ref_d = dict(zip(names, paper.gt_displacement_per_mm()))
+    ref_s = (dict(zip(names, paper.gt_stress_at(largest)))
+             if largest in paper.PULL_MAGNITUDES_MM else {})
+    lines = [f"| ROI | GT displacement per mm of pull (mm/mm) | paper | ratio | "
+             f"GT stress at {largest:g} mm (MPa) | paper | ratio |", "|---|---|---|---|---|---|---|"]
+    for name in names:
+        s = stress.loc[name, largest]
+        lines.append(f"| {name} | {per_mm[name]:.3f} | {ref_d[name]:.3f} | "
+                     f"{per_mm[name] / ref_d[name]:.2f} | {s:.4f} | "
+                     f"{_f(ref_s.get(name, np.nan), 3)} | "
+                     f"{_f(s / ref_s[name] if name in ref_s else np.nan, 2)} |")
+    return "\n".join(lines) + "\n"
+
+
+def run_time_line(results: Path) -> str:
+    """Wall time of the run that made ``results`` and its reconstruction times."""
+    record = read_provenance(results)
+    logs = [p for p in (results / "logs").rglob("*.log")]
+    finished = _dt.datetime.strptime(record["finished_utc"], "%Y-%m-%dT%H:%M:%SZ").replace(
+        tzinfo=_dt.timezone.utc)
+    seconds = [stage_log(results, p.parent.name, "reconstruct")["seconds"]
+               for p in logs if p.name == "reconstruct.log"]
+    seconds = [s for s in seconds if np.isfinite(s)]
+    text = ""
+    if logs:
+        first = min(p.stat().st_mtime for p in logs)
+        start = _dt.datetime.fromtimestamp(first, _dt.timezone.utc)
+        minutes, secs = divmod(int(round((finished - start).total_seconds())), 60)
+        text = (f"{minutes} min {secs} s from the first job's log to the last job (a fresh "
+                f"run; a resumed one shows the last part only)")
+    if seconds:
+        text += (f"; {len(seconds)} reconstructions of {min(seconds) / 60:.1f}-"
+                 f"{max(seconds) / 60:.1f} min")
+    return text + "\n"
+
+
+# ----------------------------------------------------------------------------- blocks
+
+BLOCKS: tuple[Block, ...] = (
+    Block("default-study-trials", "results", PIPELINE_SCRIPTS, trial_table),
+    Block("default-study-agreement", "results", PIPELINE_SCRIPTS + ("validation_tables",),
+          lambda r: agreement_list(r) + bulk_line(r)),
+    Block("default-study-time", "results", PIPELINE_SCRIPTS + ("provenance",), run_time_line),
+    Block("reconstruction-accuracy", "results", PIPELINE_SCRIPTS,
+          lambda r: trial_table(r, ["synth_pull_3mm", "synth_pull_5mm", "synth_bulk"])),
+    Block("oracle-trials", "results/oracle", ORACLE_SCRIPTS, trial_table),
+    Block("oracle-agreement", "results/oracle", ORACLE_SCRIPTS + ("validation_tables",),
+          lambda r: agreement_list(r) + bulk_line(r)),
+    Block("gt-regional-response", "results", ("synthesize", "validate_trial"),
+          regional_response_table),
+)
+BLOCKS_BY_NAME = {block.name: block for block in BLOCKS}
+# Generated figures copied into docs/images (results-relative source, docs target).
+FIGURES = (("results", "figures/gt_regional_response.png", "gt_regional_response.png"),)
+
+
+def provenance_lines(block: Block, record: Mapping) -> str:
+    """The visible provenance line and the hidden digests of one block."""
+    m = record.get("machine", {})
+    commit = (record.get("commit") or "unknown")[:10]
+    if record.get("modified_files"):
+        commit += " with uncommitted changes"
+    machine = ", ".join(str(x) for x in (m.get("cpu"), f"{m.get('cpus')} CPUs",
+                                         f"{m.get('memory_gib')} GiB", m.get("system")) if x)
+    code = record["code"]
+    missing = [s for s in block.scripts if s not in code]
+    if missing:
+        raise InputError(f"provenance.json of {block.results} has no digest for {missing}")
+    digests = json.dumps({s: code[s] for s in block.scripts}, sort_keys=True,
+                         separators=(",", ":"))
+    return (f"\n_Generated by `vessel4d docs` from `{block.results}/`: commit {commit}, "
+            f"{machine}, finished {record['finished_utc']}._\n"
+            f"<!-- code digests: {digests} -->\n")
+
+
+def blocks_in(text: str) -> dict[str, str]:
+    """Name -> body of every generated block in a Markdown text."""
+    return {m.group("name"): m.group("body") for m in _BLOCK.finditer(text)}
+
+
+def replace_blocks(text: str, bodies: Mapping[str, str], *, where: str = "text") -> str:
+    """``text`` with the bodies of the named blocks replaced (each must exist once)."""
+    for name, body in bodies.items():
+        begin, end = _BEGIN.format(name=name), _END.format(name=name)
+        if text.count(begin) != 1 or text.count(end) != 1:
+            raise InputError(f"{where}: expected one '{begin}' ... '{end}' pair")
+        text = _BLOCK.sub(lambda m: (f"{begin}\n{body}{end}" if m.group("name") == name
+                                     else m.group(0)), text)
+    return text
+
+
+def markdown_files(root: Path) -> list[Path]:
+    """README.md and docs/*.md of the repository at ``root``."""
+    return [p for p in [root / "README.md", *sorted((root / "docs").glob("*.md"))] if p.is_file()]
+
+
+def generate(root: str | os.PathLike = ".", *, log: Callable[[str], None] = print) -> list[Path]:
+    """Rewrite every generated block of README.md and docs/*.md from the results.
+
+    Returns the Markdown files that changed. Blocks whose results folder has no
+    provenance record are left untouched (``log`` says which).
+    """
+    root = Path(root)
+    texts = {path: path.read_text() for path in markdown_files(root)}
+    wanted = {name for text in texts.values() for name in blocks_in(text)}
+    records, bodies = {}, {}
+    for block in BLOCKS:
+        if block.name not in wanted:
+            continue
+        results = root / block.results
+        if block.results not in records:
+            try:
+                records[block.results] = read_provenance(results)
+            except InputError as exc:
+                records[block.results] = None
+                log(f"skipped the blocks from {block.results}/: {exc}")
+        if records[block.results] is not None:
+            bodies[block.name] = block.render(results) + provenance_lines(block, records[block.results])
+    for results, source, target in FIGURES:
+        if records.get(results) is not None and (root / results / source).is_file():
+            shutil.copyfile(root / results / source, root / "docs" / "images" / target)
+    changed = []
+    for path, text in texts.items():
+        present = {n: b for n, b in bodies.items() if n in blocks_in(text)}
+        if present:
+            new = replace_blocks(text, present, where=str(path))
+            if new != text:
+                path.write_text(new)
+                changed.append(path)
+    return changed
+
+
+def stale_blocks(root: str | os.PathLike = ".") -> list[str]:
+    """Every generated block whose recorded code digests differ from today's code.
+
+    Returns ``"<file>: <block>: <script>"`` per stale script (empty when all are
+    current); a block without recorded digests (never generated) is stale too.
+    """
+    from vessel4d.provenance import code_digest
+
+    root = Path(root)
+    scripts = root / "workflow" / "scripts"
+    today: dict[str, str] = {}
+    stale = []
+    for path in markdown_files(root):
+        for name, body in blocks_in(path.read_text()).items():
+            block = BLOCKS_BY_NAME.get(name)
+            found = _DIGESTS.search(body)
+            if block is None or found is None:
+                stale.append(f"{path.relative_to(root)}: {name}: never generated")
+                continue
+            recorded = json.loads(found.group("json"))
+            for script in block.scripts:
+                if script not in today:
+                    today[script] = code_digest(scripts / f"{script}.py")
+                if recorded.get(script) != today[script]:
+                    stale.append(f"{path.relative_to(root)}: {name}: {script}")
+    return stale

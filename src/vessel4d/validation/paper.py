@@ -1,0 +1,76 @@
+"""The paper's published synthetic-validation numbers, for side-by-side comparison.
+
+Transcribed from the paper: Table 1 (synthetic validation metrics by condition),
+Table S2 ("Regional summary statistics (median) for displacement and stress across
+sweep settings", ground-truth rows: max-median ROI displacement, mm, and stress proxy,
+MPa, of the five ROIs for the 1-5 mm lattice pulls) and Table S3 (agreement with and
+without SCF). They are *reference values*: the synthetic phantom's pull is fitted to
+Table S2's ground-truth response (docs/synthetic.md), the generated docs set our results
+beside Tables 1 and S3 (docs/benchmark.md); never results of ours.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+ROI_NAMES = ("R1", "R2", "R3", "R4", "R5")
+PULL_MAGNITUDES_MM = (1.0, 2.0, 3.0, 4.0, 5.0)
+
+#: Table S2, GT rows: max-median displacement (mm), shape (ROI, pull magnitude).
+TABLE_S2_GT_DISPLACEMENT_MM = np.array([
+    [1.023, 2.046, 3.068, 4.091, 5.114],
+    [0.956, 1.912, 2.868, 3.823, 4.779],
+    [0.302, 0.604, 0.906, 1.208, 1.510],
+    [0.596, 1.193, 1.789, 2.385, 2.981],
+    [0.821, 1.642, 2.463, 3.284, 4.105],
+])
+#: Table S2, GT rows: max-median stress proxy (MPa), shape (ROI, pull magnitude).
+TABLE_S2_GT_STRESS_MPA = np.array([
+    [0.005, 0.009, 0.014, 0.018, 0.023],
+    [0.007, 0.015, 0.022, 0.029, 0.036],
+    [0.010, 0.021, 0.031, 0.042, 0.052],
+    [0.010, 0.022, 0.034, 0.046, 0.059],
+    [0.008, 0.016, 0.024, 0.033, 0.041],
+])
+for _table in (TABLE_S2_GT_DISPLACEMENT_MM, TABLE_S2_GT_STRESS_MPA):
+    _table.setflags(write=False)
+
+
+def gt_displacement_per_mm() -> np.ndarray:
+    """Table S2's GT displacement per mm of nominal pull (its 1 mm column), shape (5,)."""
+    return TABLE_S2_GT_DISPLACEMENT_MM[:, 0].copy()
+
+
+def gt_stress_at(magnitude_mm: float) -> np.ndarray:
+    """Table S2's GT stress proxy (MPa), shape (5,), at one of the tabulated pulls (mm)."""
+    try:
+        column = PULL_MAGNITUDES_MM.index(float(magnitude_mm))
+    except ValueError:
+        raise ValueError(f"Table S2 tabulates pulls of {PULL_MAGNITUDES_MM} mm, "
+                         f"not {magnitude_mm}") from None
+    return TABLE_S2_GT_STRESS_MPA[:, column].copy()
+
+
+#: Table 1: condition -> (CD mm, CD_norm, Delta CD_rel, precision at 1 mm, displacement
+#: error mm, displacement error %, stress bias MPa); the errors are mean absolute values.
+TABLE_1 = {
+    "Bulk": (1.881, 3.152, 0.085, 0.919, 0.091, 0.64, 0.018),
+    "1 mm": (1.815, 3.041, 0.139, 0.970, 0.047, 7.17, 0.004),
+    "2 mm": (1.752, 2.937, 0.100, 0.967, 0.094, 7.82, 0.004),
+    "3 mm": (1.738, 2.912, 0.114, 0.964, 0.087, 4.98, 0.007),
+    "4 mm": (1.745, 2.924, 0.100, 0.972, 0.164, 7.38, 0.007),
+    "5 mm": (1.714, 2.872, 0.105, 0.968, 0.190, 5.28, 0.006),
+}
+TABLE_1_COLUMNS = ("cd_mm", "cd_norm", "delta_cd_rel", "precision", "displacement_error_mm_abs",
+                   "displacement_error_pct_abs", "stress_bias_mpa_abs")
+
+#: Table S3: (metric, condition) -> (slope, intercept, R^2, BA bias, lower LoA, upper LoA),
+#: over the 25 pull ROI pairs; units mm or MPa as the metric says (keys as in our
+#: tables/scf_ablation.csv; the paper labels the second metric "Stress proxy (MPa)").
+TABLE_S3 = {
+    ("Displacement (mm)", "w/ SCF"): (0.987, -0.112, 0.992, -0.142, -0.385, 0.100),
+    ("Displacement (mm)", "w/o SCF"): (0.986, -0.108, 0.991, -0.140, -0.388, 0.107),
+    ("Stress (MPa)", "w/ SCF"): (1.068, 0.002, 0.969, 0.004, -0.002, 0.010),
+    ("Stress (MPa)", "w/o SCF"): (1.083, 0.008, 0.964, 0.010, 0.003, 0.016),
+}
+TABLE_S3_COLUMNS = ("slope", "intercept", "r2", "ba_bias", "lower_loa", "upper_loa")

@@ -1,0 +1,154 @@
+"""Documented results are generated from results/ and never older than their code."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from vessel4d import docs
+from vessel4d.errors import InputError
+from vessel4d.provenance import code_digest
+from vessel4d.stages.provenance import write_provenance
+
+REPO = Path(__file__).resolve().parents[1]
+SCRIPTS = REPO / "workflow" / "scripts"
+
+
+def test_documented_results_are_not_older_than_the_code_that_makes_them():
+    """Issue 17: a table in README.md or docs/ whose recorded code digests differ from
+    today's code is stale; rerun the studies and `vessel4d docs` (vessel4d/docs.py)."""
+    stale = docs.stale_blocks(REPO)
+    assert stale == [], ("documented results older than their code (rerun `snakemake --cores 2`, "
+                         "`snakemake --cores 2 --configfile config/oracle.yaml`, then "
+                         "`vessel4d docs`):\n" + "\n".join(stale))
+
+
+def test_every_block_in_the_docs_is_known_and_every_known_block_is_documented():
+    found = {}
+    for path in docs.markdown_files(REPO):
+        for name in docs.blocks_in(path.read_text()):
+            assert name not in found, f"block {name} in {path} and {found.get(name)}"
+            found[name] = path
+    assert set(found) == set(docs.BLOCKS_BY_NAME)
+    for block in docs.BLOCKS:
+        assert all((SCRIPTS / f"{s}.py").is_file() for s in block.scripts), block.name
+
+
+def _fake_study(root: Path) -> Path:
+    """A results folder with two validated trials, written by hand with known numbers."""
+    results = root / "results"
+    (results / "validation").mkdir(parents=True)
+    (results / "tables").mkdir()
+    common = dict(source="4dgs", cd_norm=15.0, delta_cd_mm=0.1, delta_cd_rel=0.3)
+    rows = {
+        "synth_bulk": dict(condition="bulk", magnitude_mm=14.0, precision_1mm=0.9655,
+                           cd_mm=1.5851, edge_stress_median_mpa=0.00251,
+                           edge_stress_p90_mpa=0.0123),
+        "synth_pull_1mm": dict(condition="pull", magnitude_mm=1.0, precision_1mm=0.9506,
+                               cd_mm=1.5818, edge_stress_median_mpa=0.00449,
+                               edge_stress_p90_mpa=0.02),
+    }
+    rois = {"synth_bulk": [(14.0, 14.02, 0.0, 0.001), (14.0, 13.99, 0.0, 0.002)],
+            "synth_pull_1mm": [(1.0, 0.9, 0.005, 0.006), (2.0, 2.25, 0.01, 0.012)]}
+    for trial, row in rows.items():
+        pd.DataFrame([dict(trial=trial, variant=v, **common, **row) for v in ("scf", "raw")]
+                     ).to_csv(results / "validation" / f"{trial}.csv", index=False)
+        pd.DataFrame([dict(trial=trial, condition=row["condition"], magnitude_mm=row["magnitude_mm"],
+                           source="4dgs", roi=f"R{k + 1}", gt_displacement_mm=g,
+                           scf_displacement_mm=s, raw_displacement_mm=s, gt_stress_mpa=gs,
+                           scf_stress_mpa=ss, raw_stress_mpa=ss)
+                      for k, (g, s, gs, ss) in enumerate(rois[trial])]
+                     ).to_csv(results / "validation" / f"{trial}_rois.csv", index=False)
+    pd.DataFrame([dict(source="4dgs", metric="Displacement (mm)", condition="w/ SCF", n_pairs=25,
+                       slope=1.00268, intercept=0.00391, r2=0.98735, ba_bias=0.00746,
+                       lower_loa=-0.28093, upper_loa=0.29585)]
+                 ).to_csv(results / "tables" / "scf_ablation.csv", index=False)
+    log = results / "logs" / "synth_pull_1mm" / "reconstruct.log"
+    log.parent.mkdir(parents=True)
+    log.write_text("... INFO vessel4d: reconstruct: PSNR (masked) median 26.07 dB, min 24.5 dB\n"
+                   "... INFO vessel4d: reconstruct_trial finished in 123.4 s\n")
+    (root / "workflow").symlink_to(REPO / "workflow")
+    code = {p.stem: code_digest(p) for p in SCRIPTS.glob("*.py")}
+    write_provenance(results / "provenance.json", code=code, repository=REPO, study="results")
+    return results
+
+
+def test_generate_writes_the_numbers_of_results_and_detects_staleness(tmp_path):
+    _fake_study(tmp_path)
+    (tmp_path / "docs" / "images").mkdir(parents=True)
+    page = tmp_path / "docs" / "validation.md"
+    page.write_text("# Page\n\nbefore\n\n<!-- generated: default-study-trials -->\nold numbers\n"
+                    "<!-- /generated: default-study-trials -->\n\nbetween\n\n"
+                    "<!-- generated: default-study-agreement -->\n"
+                    "<!-- /generated: default-study-agreement -->\nafter\n"
+                    "<!-- generated: oracle-trials -->\nold oracle\n<!-- /generated: oracle-trials -->\n")
+    messages = []
+    assert docs.generate(tmp_path, log=messages.append) == [page]
+    # No oracle study: its block is left as it was, and the log says so.
+    assert any("skipped the blocks from results/oracle/" in m for m in messages)
+    text = page.read_text()
+    assert "\nold oracle\n" in text
+    text = text[:text.index("<!-- generated: oracle-trials")]
+    assert text.startswith("# Page\n\nbefore\n\n<!-- generated: default-study-trials -->\n| trial |")
+    assert "old numbers" not in text and text.endswith("after\n") and "\nbetween\n" in text
+    page.write_text(text)
+    # Hand-checked values: worst ROI error of the 1 mm pull is R2's 2.25 - 2.0 = +0.25 mm.
+    assert "| `synth_bulk` | 0.966 | 1.59 | +0.02 (R1) | 0.0025 | n/a | n/a |" in text
+    assert "| `synth_pull_1mm` | 0.951 | 1.58 | +0.25 (R2) | 0.0045 | 26.1 | 123 |" in text
+    assert ("- Displacement (mm), w/ SCF, 25 pairs: slope 1.003, intercept +0.004 mm, R^2 0.987, "
+            "Bland-Altman bias +0.007 mm, limits -0.281 to +0.296 mm (paper: 0.987, -0.112, "
+            "0.992, -0.142, -0.385 to +0.100).") in text
+    assert "median edge \\|sigma_e\\| 0.0025 MPa, 90th percentile 0.0123 MPa" in text
+    record = json.loads((tmp_path / "results" / "provenance.json").read_text())
+    assert f"commit {record['commit'][:10]}" in text and record["finished_utc"] in text
+    # Idempotent; current against today's code.
+    assert docs.generate(tmp_path, log=messages.append) == []
+    assert docs.stale_blocks(tmp_path) == []
+    # A recorded digest that is not today's code is stale, named by file, block and script.
+    page.write_text(text.replace(record["code"]["reconstruct"], "0" * 64, 1))
+    assert docs.stale_blocks(tmp_path) == ["docs/validation.md: default-study-trials: reconstruct"]
+    # A block never generated is stale too.
+    page.write_text(text + "<!-- generated: oracle-trials -->\n<!-- /generated: oracle-trials -->\n")
+    assert docs.stale_blocks(tmp_path) == ["docs/validation.md: oracle-trials: never generated"]
+
+
+def test_regional_response_table_against_the_paper(tmp_path):
+    results = tmp_path / "results"
+    (results / "validation").mkdir(parents=True)
+    rows = []
+    for m in (1.0, 5.0):
+        for k, name in enumerate(("R1", "R2", "R3", "R4", "R5")):
+            rows.append(dict(trial=f"p{m:g}", condition="pull", magnitude_mm=m, source="oracle",
+                             roi=name, gt_displacement_mm=m * (1.0 + 0.1 * k),
+                             gt_stress_mpa=0.01 * m * (k + 1)))
+    pd.DataFrame(rows).to_csv(results / "validation" / "p_rois.csv", index=False)
+    table = docs.regional_response_table(results)
+    # R3: 1.2 mm/mm against the paper's 0.302 (ratio 3.97); 5 mm stress 0.15 vs 0.052 (2.88).
+    assert "| R3 | 1.200 | 0.302 | 3.97 | 0.1500 | 0.052 | 2.88 |" in table
+    assert "GT stress at 5 mm" in table
+
+
+def test_replace_blocks_needs_exactly_one_marker_pair():
+    with pytest.raises(InputError, match="page.md: expected one"):
+        docs.replace_blocks("no markers", {"x": "body\n"}, where="page.md")
+    twice = "<!-- generated: x -->\n<!-- /generated: x -->\n" * 2
+    with pytest.raises(InputError, match="expected one"):
+        docs.replace_blocks(twice, {"x": "body\n"})
+
+
+def test_provenance_record_names_commit_machine_and_code(tmp_path):
+    record = write_provenance(tmp_path / "p.json", code={"b": "2", "a": "1"}, repository=REPO,
+                              study="results")
+    assert json.loads((tmp_path / "p.json").read_text()) == record
+    assert list(record["code"]) == ["a", "b"]
+    assert record["machine"]["cpus"] >= 1 and record["finished_utc"].endswith("Z")
+    assert record["commit"] is None or len(record["commit"]) == 40
+    outside = write_provenance(tmp_path / "q.json", code={}, repository=tmp_path, study="x")
+    assert outside["commit"] is None and outside["modified_files"] is None
+    with pytest.raises(InputError, match="provenance.json: no provenance record"):
+        docs.read_provenance(tmp_path)
+    assert np.isnan(docs.stage_log(tmp_path, "t", "reconstruct")["seconds"])
