@@ -13,6 +13,7 @@ from vessel4d import docs
 from vessel4d.errors import InputError
 from vessel4d.provenance import code_digest
 from vessel4d.stages.provenance import write_provenance
+from vessel4d.validation import paper
 
 REPO = Path(__file__).resolve().parents[1]
 SCRIPTS = REPO / "workflow" / "scripts"
@@ -152,3 +153,58 @@ def test_provenance_record_names_commit_machine_and_code(tmp_path):
     with pytest.raises(InputError, match="provenance.json: no provenance record"):
         docs.read_provenance(tmp_path)
     assert np.isnan(docs.stage_log(tmp_path, "t", "reconstruct")["seconds"])
+
+
+def test_benchmark_tables_set_ours_beside_the_papers(tmp_path):
+    tables = tmp_path / "tables"
+    tables.mkdir()
+    pd.DataFrame([dict(source="4dgs", trial="synth_pull_1mm", condition="1 mm", n_frames=20,
+                       cd_mm=1.5818, cd_norm=15.34, cd_norm_recon=2.1, delta_cd_rel=0.335,
+                       precision=0.9506, displacement_error_mm_abs=0.0427,
+                       displacement_error_pct_abs=7.144, stress_bias_mpa_abs=0.01289),
+                  dict(source="oracle", trial="o1", condition="Bulk", n_frames=20, cd_mm=0.7,
+                       cd_norm=7.0, cd_norm_recon=1.0, delta_cd_rel=0.1, precision=1.0,
+                       displacement_error_mm_abs=0.01, displacement_error_pct_abs=0.1,
+                       stress_bias_mpa_abs=0.001)]
+                 ).to_csv(tables / "synthetic_validation.csv", index=False)
+    t1 = docs.table1_comparison(tmp_path)
+    # Only the reconstruction's rows, each cell ours (paper Table 1).
+    assert t1.count("\n") == 3 and "| Bulk |" not in t1
+    assert ("| 1 mm | 20 (~111) | 1.582 (1.815) | 15.34 (3.04) | 2.10 (3.04) | 0.335 (0.139) | "
+            "0.951 (0.970) | 0.043 (0.047) | 7.14 (7.17) | 0.0129 (0.0040) |") in t1
+    rows = []
+    for name in paper.ROI_NAMES:
+        for method, scale in (("GT", 1.0), ("Ours", 0.9)):
+            rows.append(dict(source="4dgs", region=name, method=method,
+                             displacement_mm_5mm=scale * 5.0, stress_mpa_5mm=scale * 0.05))
+    pd.DataFrame(rows).to_csv(tables / "regional_summary.csv", index=False)
+    s2 = docs.table_s2_comparison(tmp_path)
+    assert "| R3 | 5.000 (1.510) | 4.500 (1.458) | 0.050 (0.052) | 0.045 (0.058) |" in s2
+    pd.DataFrame([dict(source="4dgs", metric="Stress (MPa)", condition="w/o SCF", n_pairs=25,
+                       slope=1.2476, intercept=0.0012, r2=0.88, ba_bias=0.02, lower_loa=-0.07,
+                       upper_loa=0.11)]).to_csv(tables / "scf_ablation.csv", index=False)
+    s3 = docs.table_s3_comparison(tmp_path)
+    assert ("| Stress (MPa) | w/o SCF | 25 (25) | 1.248 (1.083) | 0.001 (0.008) | 0.880 (0.964) | "
+            "0.020 (0.010) | -0.070 (0.003) | 0.110 (0.016) |") in s3
+
+
+def test_docs_command_rewrites_and_fails_on_stale_blocks(tmp_path, capsys):
+    from vessel4d.cli import main
+
+    _fake_study(tmp_path)
+    (tmp_path / "docs").mkdir()
+    page = tmp_path / "docs" / "validation.md"
+    page.write_text("<!-- generated: default-study-trials -->\n<!-- /generated: default-study-trials -->\n")
+    assert main(["docs", "--root", str(tmp_path)]) == 0
+    assert f"rewrote {page}" in capsys.readouterr().out
+    assert main(["docs", "--root", str(tmp_path)]) == 0
+    assert "every generated block is up to date" in capsys.readouterr().out
+    # Results recorded with other code: rewritten, but still stale, so the command fails.
+    record = json.loads((tmp_path / "results" / "provenance.json").read_text())
+    record["code"]["track"] = "f" * 64
+    (tmp_path / "results" / "provenance.json").write_text(json.dumps(record))
+    with pytest.raises(SystemExit) as exit_info:
+        main(["docs", "--root", str(tmp_path)])
+    assert exit_info.value.code == 1
+    assert "still older than its code: docs/validation.md: default-study-trials: track" in \
+        capsys.readouterr().out

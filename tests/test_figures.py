@@ -294,6 +294,34 @@ def test_regional_bars_reject_length_mismatch(tmp_path):
                            quantity="q", unit="mm", title="t")
 
 
+def test_regional_response_draws_ours_and_the_reference_per_roi(tmp_path, monkeypatch):
+    import matplotlib.figure
+
+    from vessel4d.figures import plot_regional_response
+
+    drawn = []
+    original = matplotlib.figure.Figure.savefig
+
+    def spy(fig, *args, **kwargs):
+        drawn.append([[(line.get_linestyle(), list(line.get_ydata())) for line in ax.lines]
+                      for ax in fig.axes])
+        return original(fig, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", spy)
+    m = [1.0, 3.0]
+    ours = {"displacement": [[1.0, 3.1], [0.3, 0.9]], "stress": [[0.01, 0.03], [0.02, np.nan]]}
+    ref = {"displacement": [[1.02, 3.07], [0.30, 0.91]], "stress": [[0.005, 0.014], [0.01, 0.03]]}
+    plot_regional_response(m, ours, ref, tmp_path / "r.png", rois=["R1", "R3"], title="t", dpi=DPI)
+    assert decode(tmp_path / "r.png").shape[2] >= 3
+    disp, stress = drawn[0][0], drawn[0][1]
+    # Per ROI: ours solid, then the reference dashed, in ROI order.
+    assert disp == [("-", [1.0, 3.1]), ("--", [1.02, 3.07]), ("-", [0.3, 0.9]), ("--", [0.30, 0.91])]
+    assert stress[3] == ("--", [0.01, 0.03]) and np.isnan(stress[2][1][1])
+    with pytest.raises(ValueError, match=r"reference stress must have shape \(2, 2\)"):
+        plot_regional_response(m, ours, dict(ref, stress=[[1.0, 2.0]]), tmp_path / "x.png",
+                               rois=["R1", "R3"], title="t")
+
+
 # ------------------------------------------------------------------ titles
 
 

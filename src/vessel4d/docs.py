@@ -215,6 +215,75 @@ def regional_response_table(results: Path) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _pair(ours, theirs, digits: int) -> str:
+    return f"{_f(ours, digits)} ({_f(theirs, digits)})"
+
+
+def table1_comparison(results: Path) -> str:
+    """Table 1 of our reconstruction beside the paper's, column by column: ours (paper)."""
+    table = pd.read_csv(results / "tables" / "synthetic_validation.csv")
+    table = table[table["source"] == "4dgs"].set_index("condition")
+    names = dict(zip(paper.TABLE_1_COLUMNS, range(len(paper.TABLE_1_COLUMNS))))
+    lines = ["| condition | frames | CD (mm) | CD_norm (GT spacing) | CD_norm (recon spacing) | "
+             "Delta CD_rel | precision at 1 mm | displacement error (mm) | displacement error (%) | "
+             "stress bias (MPa) |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for condition, ref in paper.TABLE_1.items():
+        if condition not in table.index:
+            continue
+        row = table.loc[condition]
+        cell = lambda col, digits: _pair(row[col], ref[names[col]], digits)  # noqa: E731
+        lines.append(
+            f"| {condition} | {int(row['n_frames'])} (~111) | {cell('cd_mm', 3)} | {cell('cd_norm', 2)} | "
+            f"{_pair(row['cd_norm_recon'], ref[names['cd_norm']], 2)} | {cell('delta_cd_rel', 3)} | "
+            f"{cell('precision', 3)} | {cell('displacement_error_mm_abs', 3)} | "
+            f"{cell('displacement_error_pct_abs', 2)} | {cell('stress_bias_mpa_abs', 4)} |")
+    return "\n".join(lines) + "\n"
+
+
+def table_s2_comparison(results: Path, *, magnitude_mm: float = 5.0) -> str:
+    """Table S2 at one pull: GT and reconstruction, ours (paper), per ROI."""
+    table = pd.read_csv(results / "tables" / "regional_summary.csv")
+    table = table[table["source"] == "4dgs"].set_index(["region", "method"])
+    k = paper.PULL_MAGNITUDES_MM.index(float(magnitude_mm))
+    d, s = f"displacement_mm_{magnitude_mm:g}mm", f"stress_mpa_{magnitude_mm:g}mm"
+    lines = [f"| ROI | GT displacement (mm) | reconstructed displacement (mm) | GT stress (MPa) | "
+             f"reconstructed stress (MPa) |", "|---|---|---|---|---|"]
+    for r, name in enumerate(paper.ROI_NAMES):
+        if (name, "GT") not in table.index:
+            continue
+        gt, ours = table.loc[(name, "GT")], table.loc[(name, "Ours")]
+        lines.append(
+            f"| {name} | {_pair(gt[d], paper.TABLE_S2_GT_DISPLACEMENT_MM[r, k], 3)} | "
+            f"{_pair(ours[d], paper.TABLE_S2_OURS_DISPLACEMENT_MM[r, k], 3)} | "
+            f"{_pair(gt[s], paper.TABLE_S2_GT_STRESS_MPA[r, k], 3)} | "
+            f"{_pair(ours[s], paper.TABLE_S2_OURS_STRESS_MPA[r, k], 3)} |")
+    return "\n".join(lines) + "\n"
+
+
+def table_s3_comparison(results: Path) -> str:
+    """Table S3 (agreement over the pull ROI pairs) beside the paper's: ours (paper)."""
+    table = pd.read_csv(results / "tables" / "scf_ablation.csv")
+    table = table[table["source"] == "4dgs"]
+    lines = ["| metric | SCF | pairs | slope | intercept | R^2 | BA bias | lower LoA | upper LoA |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for _, row in table.iterrows():
+        ref = paper.TABLE_S3.get((row["metric"], row["condition"]), (np.nan,) * 6)
+        cells = " | ".join(_pair(row[c], ref[i], 3) for i, c in enumerate(paper.TABLE_S3_COLUMNS))
+        lines.append(f"| {row['metric']} | {row['condition']} | {int(row['n_pairs'])} (25) | {cells} |")
+    return "\n".join(lines) + "\n"
+
+
+def front_line(results: Path, trial: str = "synth_pull_3mm") -> str:
+    """Calibration and mask accuracy of one synthetic trial's front end (per-camera CSV)."""
+    table = pd.read_csv(results / "validation" / f"{trial}_front.csv")
+    focal = 100 * table[["fx_rel_error", "fy_rel_error"]].abs().to_numpy().max()
+    return (f"For `{trial}` ({len(table)} cameras): RMS reprojection error "
+            f"{table['rms_px'].min():.3f}-{table['rms_px'].max():.3f} px, focal length within "
+            f"{focal:.3f} %, camera centres within {table['center_error_mm'].max():.3f} mm, "
+            f"rotations within {table['rotation_error_deg'].max():.3f} degrees, mask IoU "
+            f"{table['iou_min'].min():.3f} or more in every view and frame.\n")
+
+
 def run_time_line(results: Path) -> str:
     """Wall time of the run that made ``results`` and its reconstruction times."""
     record = read_provenance(results)
@@ -244,6 +313,10 @@ BLOCKS: tuple[Block, ...] = (
     Block("default-study-agreement", "results", PIPELINE_SCRIPTS + ("validation_tables",),
           lambda r: agreement_list(r) + bulk_line(r)),
     Block("default-study-time", "results", PIPELINE_SCRIPTS + ("provenance",), run_time_line),
+    Block("default-study-front", "results",
+          ("synthesize", "calibrate", "ingest", "segment", "prepare_views", "validate_front"),
+          front_line),
+    Block("oracle-time", "results/oracle", ORACLE_SCRIPTS + ("provenance",), run_time_line),
     Block("reconstruction-accuracy", "results", PIPELINE_SCRIPTS,
           lambda r: trial_table(r, ["synth_pull_3mm", "synth_pull_5mm", "synth_bulk"])),
     Block("oracle-trials", "results/oracle", ORACLE_SCRIPTS, trial_table),
@@ -251,6 +324,12 @@ BLOCKS: tuple[Block, ...] = (
           lambda r: agreement_list(r) + bulk_line(r)),
     Block("gt-regional-response", "results", ("synthesize", "validate_trial"),
           regional_response_table),
+    Block("benchmark-table-1", "results", PIPELINE_SCRIPTS + ("validation_tables",),
+          table1_comparison),
+    Block("benchmark-table-s2", "results", PIPELINE_SCRIPTS + ("validation_tables",),
+          table_s2_comparison),
+    Block("benchmark-table-s3", "results", PIPELINE_SCRIPTS + ("validation_tables",),
+          table_s3_comparison),
 )
 BLOCKS_BY_NAME = {block.name: block for block in BLOCKS}
 # Generated figures copied into docs/images (results-relative source, docs target).

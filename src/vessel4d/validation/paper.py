@@ -32,7 +32,24 @@ TABLE_S2_GT_STRESS_MPA = np.array([
     [0.010, 0.022, 0.034, 0.046, 0.059],
     [0.008, 0.016, 0.024, 0.033, 0.041],
 ])
-for _table in (TABLE_S2_GT_DISPLACEMENT_MM, TABLE_S2_GT_STRESS_MPA):
+#: Table S2, "Ours" rows (the paper's reconstruction): displacement (mm), (ROI, pull).
+TABLE_S2_OURS_DISPLACEMENT_MM = np.array([
+    [0.999, 2.040, 3.074, 4.116, 5.079],
+    [0.922, 1.925, 2.791, 3.731, 4.750],
+    [0.275, 0.507, 0.789, 1.004, 1.458],
+    [0.639, 1.114, 1.847, 2.416, 2.999],
+    [0.724, 1.400, 2.250, 3.021, 3.507],
+])
+#: Table S2, "Ours" rows: stress proxy (MPa), shape (ROI, pull magnitude).
+TABLE_S2_OURS_STRESS_MPA = np.array([
+    [0.006, 0.010, 0.016, 0.017, 0.022],
+    [0.009, 0.015, 0.025, 0.037, 0.034],
+    [0.015, 0.023, 0.038, 0.045, 0.058],
+    [0.016, 0.026, 0.040, 0.052, 0.064],
+    [0.012, 0.021, 0.033, 0.042, 0.052],
+])
+for _table in (TABLE_S2_GT_DISPLACEMENT_MM, TABLE_S2_GT_STRESS_MPA, TABLE_S2_OURS_DISPLACEMENT_MM,
+               TABLE_S2_OURS_STRESS_MPA):
     _table.setflags(write=False)
 
 
