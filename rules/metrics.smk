@@ -83,7 +83,6 @@ rule provenance:
             for path in sorted((Path(workflow.basedir) / "workflow" / "scripts").glob("*.py"))
         },
         repository=workflow.basedir,
-        study=RESULTS,
         code=script_code("provenance"),
     script:
         "../workflow/scripts/provenance.py"

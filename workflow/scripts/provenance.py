@@ -1,4 +1,6 @@
 """Snakemake adapter: the study's provenance record (vessel4d.stages.provenance)."""
+from pathlib import Path
+
 from vessel4d.runner import run_snakemake_stage
 from vessel4d.stages.provenance import write_provenance
 
@@ -8,5 +10,5 @@ run_snakemake_stage(
     snakemake.output.record,
     code=snakemake.params.digests,
     repository=snakemake.params.repository,
-    study=snakemake.params.study,
+    study=Path(snakemake.output.record).parent.as_posix(),
 )
