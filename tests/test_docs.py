@@ -128,9 +128,10 @@ def test_regional_response_table_against_the_paper(tmp_path):
                              gt_stress_mpa=0.01 * m * (k + 1)))
     pd.DataFrame(rows).to_csv(results / "validation" / "p_rois.csv", index=False)
     table = docs.regional_response_table(results)
-    # R3: 1.2 mm/mm against the paper's 0.302 (ratio 3.97); 5 mm stress 0.15 vs 0.052 (2.88).
-    assert "| R3 | 1.200 | 0.302 | 3.97 | 0.1500 | 0.052 | 2.88 |" in table
-    assert "GT stress at 5 mm" in table
+    # R3: 1.2 mm/mm against the paper's 0.302 (ratio 3.97); stress 0.03 vs 0.010 at 1 mm
+    # (3.00), 0.15 vs 0.052 at 5 mm (2.88).
+    assert "| R3 | 1.200 | 0.302 | 3.97 | 0.0300 | 0.010 | 3.00 | 0.1500 | 0.052 | 2.88 |" in table
+    assert "GT stress at 1 mm" in table and "GT stress at 5 mm" in table
 
 
 def test_replace_blocks_needs_exactly_one_marker_pair():

@@ -187,7 +187,8 @@ def bulk_line(results: Path) -> str:
 
 
 def regional_response_table(results: Path) -> str:
-    """Our phantom's GT regional response (per mm, stress at each pull) against Table S2."""
+    """Our phantom's GT regional response against Table S2's GT: displacement per mm and
+    the stress proxy at the smallest and the largest pull of the sweep."""
     rois = _roi_rows(results)
     pulls = rois[rois["condition"] == "pull"].assign(
         magnitude_mm=lambda d: d["magnitude_mm"].astype(float))
@@ -199,19 +200,21 @@ def regional_response_table(results: Path) -> str:
                              aggfunc="first").reindex(names)
     stress = pulls.pivot_table(index="roi", columns="magnitude_mm", values="gt_stress_mpa",
                                aggfunc="first").reindex(names)
-    largest = max(magnitudes)
     per_mm = (disp / np.asarray(magnitudes)[None, :]).mean(axis=1)
     ref_d = dict(zip(names, paper.gt_displacement_per_mm()))
-    ref_s = (dict(zip(names, paper.gt_stress_at(largest)))
-             if largest in paper.PULL_MAGNITUDES_MM else {})
-    lines = [f"| ROI | GT displacement per mm of pull (mm/mm) | paper | ratio | "
-             f"GT stress at {largest:g} mm (MPa) | paper | ratio |", "|---|---|---|---|---|---|---|"]
+    shown = sorted({magnitudes[0], magnitudes[-1]})
+    header = "| ROI | GT displacement per mm of pull (mm/mm) | paper | ratio |"
+    for m in shown:
+        header += f" GT stress at {m:g} mm (MPa) | paper | ratio |"
+    lines = [header, "|---" * (4 + 3 * len(shown)) + "|"]
     for name in names:
-        s = stress.loc[name, largest]
-        lines.append(f"| {name} | {per_mm[name]:.3f} | {ref_d[name]:.3f} | "
-                     f"{per_mm[name] / ref_d[name]:.2f} | {s:.4f} | "
-                     f"{_f(ref_s.get(name, np.nan), 3)} | "
-                     f"{_f(s / ref_s[name] if name in ref_s else np.nan, 2)} |")
+        line = f"| {name} | {per_mm[name]:.3f} | {ref_d[name]:.3f} | {per_mm[name] / ref_d[name]:.2f} |"
+        for m in shown:
+            ours = stress.loc[name, m]
+            ref = (paper.gt_stress_at(m)[names.index(name)] if m in paper.PULL_MAGNITUDES_MM
+                   else np.nan)
+            line += f" {ours:.4f} | {_f(ref, 3)} | {_f(ours / ref, 2)} |"
+        lines.append(line)
     return "\n".join(lines) + "\n"
 
 
@@ -299,7 +302,8 @@ def run_time_line(results: Path) -> str:
         start = _dt.datetime.fromtimestamp(first, _dt.timezone.utc)
         minutes, secs = divmod(int(round((finished - start).total_seconds())), 60)
         text = (f"{minutes} min {secs} s from the first job's log to the last job (a fresh "
-                f"run; a resumed one shows the last part only)")
+                f"run; a resumed one shows the last part only; other work on the machine "
+                f"beside it is not recorded and slows it)")
     if seconds:
         text += (f"; {len(seconds)} reconstructions of {min(seconds) / 60:.1f}-"
                  f"{max(seconds) / 60:.1f} min")
