@@ -80,7 +80,9 @@ rule provenance:
     params:
         digests={
             path.stem: script_code(path.stem)
-            for path in sorted((Path(workflow.basedir) / "workflow" / "scripts").glob("*.py"))
+            for path in sorted(
+                (Path(workflow.basedir) / "workflow" / "scripts").glob("*.py")
+            )
         },
         repository=workflow.basedir,
         code=script_code("provenance"),
