@@ -209,3 +209,18 @@ def test_docs_command_rewrites_and_fails_on_stale_blocks(tmp_path, capsys):
     assert exit_info.value.code == 1
     assert "still older than its code: docs/validation.md: default-study-trials: track" in \
         capsys.readouterr().out
+
+
+def test_table_s2_gt_and_our_pull_response_line_up_by_roi_and_pull():
+    ref = paper.table_s2_gt(["R3", "R9"], [2.0, 2.5])
+    np.testing.assert_array_equal(ref["displacement"][0], [0.604, np.nan])
+    np.testing.assert_array_equal(ref["stress"][0], [0.021, np.nan])
+    assert np.isnan(ref["displacement"][1]).all()
+    rows = pd.DataFrame([dict(condition=c, magnitude_mm=m, roi=r, gt_displacement_mm=d,
+                              gt_stress_mpa=s)
+                         for c, m, r, d, s in (("pull", 2, "R2", 1.9, 0.02), ("pull", 1, "R2", 0.9, 0.01),
+                                               ("pull", 1, "R1", 1.0, 0.005), ("bulk", 14, "R1", 14, 0.0))])
+    magnitudes, rois, response = paper.gt_pull_response(rows)
+    assert magnitudes == [1.0, 2.0] and rois == ["R2", "R1"]
+    np.testing.assert_array_equal(response["displacement"], [[0.9, 1.9], [1.0, np.nan]])
+    np.testing.assert_array_equal(response["stress"][0], [0.01, 0.02])

@@ -189,31 +189,23 @@ def bulk_line(results: Path) -> str:
 def regional_response_table(results: Path) -> str:
     """Our phantom's GT regional response against Table S2's GT: displacement per mm and
     the stress proxy at the smallest and the largest pull of the sweep."""
-    rois = _roi_rows(results)
-    pulls = rois[rois["condition"] == "pull"].assign(
-        magnitude_mm=lambda d: d["magnitude_mm"].astype(float))
-    magnitudes = sorted(set(pulls["magnitude_mm"]))
+    names = list(paper.ROI_NAMES)
+    magnitudes, _, ours = paper.gt_pull_response(_roi_rows(results), names)
     if not magnitudes:
         raise InputError(f"{results}: no pull trials in the validation tables")
-    names = list(paper.ROI_NAMES)
-    disp = pulls.pivot_table(index="roi", columns="magnitude_mm", values="gt_displacement_mm",
-                             aggfunc="first").reindex(names)
-    stress = pulls.pivot_table(index="roi", columns="magnitude_mm", values="gt_stress_mpa",
-                               aggfunc="first").reindex(names)
-    per_mm = (disp / np.asarray(magnitudes)[None, :]).mean(axis=1)
-    ref_d = dict(zip(names, paper.gt_displacement_per_mm()))
-    shown = sorted({magnitudes[0], magnitudes[-1]})
+    ref = paper.table_s2_gt(names, magnitudes)
+    per_mm = (ours["displacement"] / np.asarray(magnitudes)[None, :]).mean(axis=1)
+    ref_per_mm = paper.gt_displacement_per_mm()
+    shown = sorted({0, len(magnitudes) - 1})
     header = "| ROI | GT displacement per mm of pull (mm/mm) | paper | ratio |"
-    for m in shown:
-        header += f" GT stress at {m:g} mm (MPa) | paper | ratio |"
+    for j in shown:
+        header += f" GT stress at {magnitudes[j]:g} mm (MPa) | paper | ratio |"
     lines = [header, "|---" * (4 + 3 * len(shown)) + "|"]
-    for name in names:
-        line = f"| {name} | {per_mm[name]:.3f} | {ref_d[name]:.3f} | {per_mm[name] / ref_d[name]:.2f} |"
-        for m in shown:
-            ours = stress.loc[name, m]
-            ref = (paper.gt_stress_at(m)[names.index(name)] if m in paper.PULL_MAGNITUDES_MM
-                   else np.nan)
-            line += f" {ours:.4f} | {_f(ref, 3)} | {_f(ours / ref, 2)} |"
+    for i, name in enumerate(names):
+        line = f"| {name} | {per_mm[i]:.3f} | {ref_per_mm[i]:.3f} | {per_mm[i] / ref_per_mm[i]:.2f} |"
+        for j in shown:
+            s, r = ours["stress"][i, j], ref["stress"][i, j]
+            line += f" {s:.4f} | {_f(r, 3)} | {_f(s / r, 2)} |"
         lines.append(line)
     return "\n".join(lines) + "\n"
 
@@ -249,8 +241,8 @@ def table_s2_comparison(results: Path, *, magnitude_mm: float = 5.0) -> str:
     table = table[table["source"] == "4dgs"].set_index(["region", "method"])
     k = paper.PULL_MAGNITUDES_MM.index(float(magnitude_mm))
     d, s = f"displacement_mm_{magnitude_mm:g}mm", f"stress_mpa_{magnitude_mm:g}mm"
-    lines = [f"| ROI | GT displacement (mm) | reconstructed displacement (mm) | GT stress (MPa) | "
-             f"reconstructed stress (MPa) |", "|---|---|---|---|---|"]
+    lines = ["| ROI | GT displacement (mm) | reconstructed displacement (mm) | GT stress (MPa) | "
+             "reconstructed stress (MPa) |", "|---|---|---|---|---|"]
     for r, name in enumerate(paper.ROI_NAMES):
         if (name, "GT") not in table.index:
             continue

@@ -47,20 +47,9 @@ def _gt_regional_response(per_roi: pd.DataFrame, path: Path) -> None:
     from vessel4d import figures
     from vessel4d.validation import paper
 
-    pulls = per_roi[per_roi["condition"] == "pull"]
-    pulls = pulls.assign(magnitude_mm=pulls["magnitude_mm"].astype(float))
-    magnitudes = sorted(set(pulls["magnitude_mm"].astype(float)))
-    rois = list(dict.fromkeys(pulls["roi"]))
-    ours = {key: pulls.pivot_table(index="roi", columns="magnitude_mm", values=column,
-                                   aggfunc="first").reindex(index=rois, columns=magnitudes).to_numpy()
-            for key, column in (("displacement", "gt_displacement_mm"), ("stress", "gt_stress_mpa"))}
-    reference = {}
-    for key, table in (("displacement", paper.TABLE_S2_GT_DISPLACEMENT_MM),
-                       ("stress", paper.TABLE_S2_GT_STRESS_MPA)):
-        full = pd.DataFrame(table, index=list(paper.ROI_NAMES), columns=list(paper.PULL_MAGNITUDES_MM))
-        reference[key] = full.reindex(index=rois, columns=magnitudes).to_numpy()
-    figures.plot_regional_response(magnitudes, ours, reference, path, rois=rois,
-                                   title="ground-truth regional response of the pull sweep")
+    magnitudes, rois, ours = paper.gt_pull_response(per_roi)
+    figures.plot_regional_response(magnitudes, ours, paper.table_s2_gt(rois, magnitudes), path,
+                                   rois=rois, title="ground-truth regional response of the pull sweep")
 
 
 def validation_figures(metrics_paths: Sequence[PathLike], gt_paths: Sequence[PathLike],

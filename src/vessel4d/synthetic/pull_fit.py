@@ -123,7 +123,9 @@ def fit_regional_pull(phantom: Phantom | None = None, *, spacing_mm: float = 8.0
     x0 = torch.tensor(v)
     ea, eb = torch.tensor(e[:, 0]), torch.tensor(e[:, 1])
     rest = (x0[ea] - x0[eb]).norm(dim=1)
-    mu = metrics.shear_modulus(1.15, 0.5)
+    # The workflow's Neo-Hookean mapping (metrics.neo_hookean_stress), in torch for autograd.
+    mu = metrics.shear_modulus(metrics.StressSettings.youngs_modulus_mpa,
+                               metrics.StressSettings.poisson_ratio)
 
     def edge_stress(u, pull_mm):
         x = x0 + pull_mm * u

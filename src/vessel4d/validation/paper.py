@@ -91,3 +91,61 @@ TABLE_S3 = {
     ("Stress (MPa)", "w/o SCF"): (1.083, 0.008, 0.964, 0.010, 0.003, 0.016),
 }
 TABLE_S3_COLUMNS = ("slope", "intercept", "r2", "ba_bias", "lower_loa", "upper_loa")
+
+
+def table_s2_gt(rois, magnitudes_mm) -> dict[str, np.ndarray]:
+    """Table S2's GT rows for the given ROIs and pulls.
+
+    Parameters
+    ----------
+    rois : sequence of str, length R
+    magnitudes_mm : sequence of float, length M
+
+    Returns
+    -------
+    reference : dict
+        ``"displacement"`` (mm) and ``"stress"`` (MPa), each shape (R, M); NaN for an
+        ROI or pull the paper does not tabulate.
+    """
+    out = {}
+    for key, table in (("displacement", TABLE_S2_GT_DISPLACEMENT_MM),
+                       ("stress", TABLE_S2_GT_STRESS_MPA)):
+        values = np.full((len(rois), len(magnitudes_mm)), np.nan)
+        for i, roi in enumerate(rois):
+            for j, m in enumerate(magnitudes_mm):
+                if roi in ROI_NAMES and float(m) in PULL_MAGNITUDES_MM:
+                    values[i, j] = table[ROI_NAMES.index(roi), PULL_MAGNITUDES_MM.index(float(m))]
+        out[key] = values
+    return out
+
+
+def gt_pull_response(per_roi, rois=None) -> tuple[list[float], list[str], dict[str, np.ndarray]]:
+    """Our ground-truth response to the pull sweep, from the per-ROI validation rows.
+
+    Parameters
+    ----------
+    per_roi : pandas.DataFrame
+        Rows of ``validation/<trial>_rois.csv`` (``condition``, ``magnitude_mm``, ``roi``,
+        ``gt_displacement_mm``, ``gt_stress_mpa``); only ``condition == "pull"`` is used.
+    rois : sequence of str, optional
+        Row order; default the order the ROIs first appear in.
+
+    Returns
+    -------
+    magnitudes_mm : list of float
+        The sweep's pulls, increasing (empty without pull rows).
+    rois : list of str
+    response : dict
+        ``"displacement"`` (mm) and ``"stress"`` (MPa), each shape (R, M); NaN where a
+        pull lacks the ROI.
+    """
+    pulls = per_roi[per_roi["condition"] == "pull"]
+    pulls = pulls.assign(magnitude_mm=pulls["magnitude_mm"].astype(float))
+    magnitudes = sorted(set(pulls["magnitude_mm"]))
+    rois = list(dict.fromkeys(pulls["roi"])) if rois is None else list(rois)
+    response = {key: pulls.pivot_table(index="roi", columns="magnitude_mm", values=column,
+                                       aggfunc="first").reindex(index=rois, columns=magnitudes)
+                .to_numpy(dtype=np.float64)
+                for key, column in (("displacement", "gt_displacement_mm"),
+                                    ("stress", "gt_stress_mpa"))}
+    return magnitudes, rois, response
