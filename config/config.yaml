@@ -165,6 +165,9 @@ oracle:
 # Synthetic validation summaries (tables and agreement figures).
 validation:
   ddof: 0                  # Bland-Altman SD: 0 = population SD (the paper's numbers), 1 = sample SD
+  seeds: null             # reconstruction seeds of the sweep: null = one run per trial; a list
+                           # (config/seeds.yaml: [0, 1, 2]) adds <trial>_seed<s> runs and
+                           # tables/seed_spread.csv (mean and spread over the seeds)
 
 # Condition-level comparison of the analysed trials (paper Figs. 10-11; docs/validation.md):
 # per condition and ROI the mean max-median values over its trials with a Student-t

@@ -138,6 +138,7 @@ oracle:
 # Synthetic validation summaries (tables and agreement figures).
 validation:
   ddof: 0                  # Bland-Altman SD: 0 = population SD (the paper's numbers), 1 = sample SD
+  seeds: null              # one reconstruction seed per trial (config/seeds.yaml: several)
 
 # The bundled deforming-tube example (used by the default trial sheet).
 example:

@@ -35,6 +35,8 @@ FRONT_SYNTHETIC = STUDY.front_synthetic
 RECONSTRUCTED = STUDY.reconstructed
 ANALYSED = STUDY.analysed
 VALIDATED = STUDY.validated
+TABLED = STUDY.tabled
+SEED_SWEEP = STUDY.seed_sweep
 FIGURE_PULLS = STUDY.figure_sweep[0]
 FIGURE_TRIALS = STUDY.figure_trials
 COMPARED_CONDITIONS = STUDY.compared_conditions
@@ -127,7 +129,11 @@ def views_options(wildcards):
 
 
 def reconstruction_options(wildcards):
-    return STUDY.reconstruction_options()
+    return STUDY.reconstruction_options(wildcards.trial)
+
+
+def reconstruction_views(wildcards):
+    return STUDY.reconstruction_views(wildcards.trial)
 
 
 def reconstruction_threads():

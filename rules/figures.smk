@@ -36,7 +36,7 @@ rule validation_figures:
     log:
         results_path("logs/validation_figures.log"),
     params:
-        options=STUDY.config["validation"],
+        options={"ddof": STUDY.config["validation"]["ddof"]},
         code=script_code("validation_figures"),
     script:
         "../workflow/scripts/validation_figures.py"

@@ -5,7 +5,8 @@
 
 rule reconstruct:
     input:
-        views=results_path("trials/{trial}/views.h5"),
+        # A seed run (config validation.seeds) fits its base trial's views.
+        views=reconstruction_views,
     output:
         trajectories=results_path("trials/{trial}/trajectories.h5"),
         log_csv=results_path("trials/{trial}/reconstruction/training_log.csv"),

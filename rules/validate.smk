@@ -63,8 +63,8 @@ rule auto_curation_table:
 
 rule validation_tables:
     input:
-        rows=expand(results_path("validation/{trial}.csv"), trial=VALIDATED),
-        rois=expand(results_path("validation/{trial}_rois.csv"), trial=VALIDATED),
+        rows=expand(results_path("validation/{trial}.csv"), trial=TABLED),
+        rois=expand(results_path("validation/{trial}_rois.csv"), trial=TABLED),
     output:
         **{
             f"{stem}_{ext}": report(
@@ -83,10 +83,32 @@ rule validation_tables:
     log:
         results_path("logs/validation_tables.log"),
     params:
-        options=STUDY.config["validation"],
+        options={"ddof": STUDY.config["validation"]["ddof"]},
         code=script_code("validation_tables"),
     script:
         "../workflow/scripts/validation_tables.py"
+
+
+# Mean and spread over the reconstruction seeds of config validation.seeds.
+rule seed_spread:
+    input:
+        rows=expand(results_path("validation/{trial}.csv"), trial=SEED_SWEEP),
+        rois=expand(results_path("validation/{trial}_rois.csv"), trial=SEED_SWEEP),
+    output:
+        csv=report(
+            results_path("tables/seed_spread.csv"),
+            caption="../workflow/report/seed_spread.rst",
+            category="Synthetic validation tables",
+        ),
+        tex=results_path("tables/seed_spread.tex"),
+    log:
+        results_path("logs/seed_spread.log"),
+    params:
+        seeds={t: STUDY.seed(t) for t in SEED_SWEEP},
+        ddof=STUDY.config["validation"]["ddof"],
+        code=script_code("seed_spread"),
+    script:
+        "../workflow/scripts/seed_spread.py"
 
 
 rule validate_front:

@@ -224,3 +224,62 @@ def test_study_errors_name_the_sheet_row_and_field(tmp_path):
                                                                   "cam8": "flip_lr"}
     with pytest.raises(InputError, match="'cam3' is not CAMERA=ORDER"):
         parse_order_overrides("cam3")
+
+
+def _seeded_study(tmp_path, seeds, sheet=SHEET):
+    from vessel4d.study import Study, load_config
+
+    root = _checkout(tmp_path)
+    (root / "config" / "t.tsv").write_text(sheet)
+    config = load_config(workdir=root)
+    config["validation"]["seeds"] = seeds
+    return Study(config, workdir=root)
+
+
+def test_validation_seeds_derive_seed_runs_of_the_reconstructed_sweep(tmp_path):
+    study = _seeded_study(tmp_path, [3, 5, 8])
+    assert study.seed_runs == {"synth_seed5": "synth", "synth_seed8": "synth"}
+    # The seed runs reconstruct the base's views: nothing rendered or cropped again.
+    assert study.synthetic == ["synth"] and study.front == ["synth"]
+    assert study.reconstructed == ["synth", "synth_seed5", "synth_seed8"]
+    assert study.reconstruction_views("synth_seed5") == "results/trials/synth/views.h5"
+    assert study.ground_truth("synth_seed8") == "results/synthetic/synth/gt.h5"
+    assert [study.seed(t) for t in study.reconstructed] == [3, 5, 8]
+    assert study.reconstruction_options("synth_seed5")["overrides"]["seed"] == 5
+    # One sample per condition in the paper's tables; all of them in the spread.
+    assert "synth_seed5" in study.validated and "synth_seed5" not in study.tabled
+    assert study.seed_sweep == ["synth", "synth_seed5", "synth_seed8"]
+    assert not set(study.seed_runs) & set(study.figure_trials)
+    outputs = study.all_outputs()
+    assert "results/tables/seed_spread.csv" in outputs
+    assert "results/validation/synth_seed8.csv" in outputs
+    assert not any("synth_seed5" in p and ("videos" in p or "paraview" in p) for p in outputs)
+
+
+def test_without_seeds_the_study_is_unchanged(tmp_path):
+    study = _seeded_study(tmp_path, None)
+    assert study.seed_runs == {} and study.seed_sweep == [] and study.tabled == study.validated
+    assert study.reconstruction_options("synth") == study.reconstruction_options()
+    assert not any("seed_spread" in p for p in study.all_outputs())
+
+
+def _with_seeds(seeds):
+    """SHEET with a seed column: ``{trial: seed}``, the other cells empty."""
+    lines = SHEET.splitlines()
+    out = [lines[0] + "\tseed"]
+    for line in lines[1:]:
+        out.append(f"{line}\t{seeds.get(line.split(chr(9))[0], '')}")
+    return "\n".join(out) + "\n"
+
+
+@pytest.mark.parametrize("seeds, sheet, message", [
+    ([1, 1], SHEET, "repeated seeds"),
+    ([0, 1], SHEET.replace("synth\tpull\t\tsynthetic\t1.0\t20\t\t\tsynth_rig",
+                           "synth\tpull\t\tsynthetic\t1.0\t20\t\t\t"), "no reconstructed"),
+    ([0, 1], SHEET + "synth_seed1\tpull\t\tsynthetic\t1.0\t20\t\t\t\n", "also the name"),
+    (None, _with_seeds({"tube_pull": 2}), "only reconstructed trials"),
+    ([0, 1], _with_seeds({"synth": 4}), "differs from the first"),
+])
+def test_impossible_seeds_are_refused(tmp_path, seeds, sheet, message):
+    with pytest.raises(InputError, match=message):
+        _seeded_study(tmp_path, seeds, sheet)

@@ -116,7 +116,10 @@ def _check_oracle_sweep(wd):
         assert r"\toprule" in (results / "tables" / f"{stem}.tex").read_text()
     for png in sorted((results / "figures").glob("*.png")):
         assert iio.imread(png).ndim == 3
-    assert len(list((results / "figures").glob("*.png"))) == 13
+    from vessel4d.study import VALIDATION_FIGURES
+
+    assert sorted(png.stem for png in (results / "figures").glob("*.png")) == sorted(
+        VALIDATION_FIGURES)
     assert len(list((results / "videos").glob("oracle_*.mp4"))) == 12
     table1 = pd.read_csv(results / "tables" / "synthetic_validation.csv")
     assert list(table1["condition"]) == ["Bulk", "1 mm", "2 mm", "3 mm", "4 mm", "5 mm"]

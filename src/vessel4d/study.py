@@ -15,6 +15,15 @@ results folder) and the user-edited files are found by two conventions:
 
 The editors (``vessel4d curate`` / ``vessel4d rois``) write only those user files,
 never an artifact under ``results/``.
+
+Seed runs: a reconstruction is a chaotic optimisation, so one run is one sample of it.
+The sheet's optional ``seed`` column sets a reconstructed trial's seed; with config
+``validation.seeds: [s0, s1, ...]`` every reconstructed synthetic trial of the validation
+sweep (bulk and pull) runs with ``s0`` under its own name and once more per further seed
+as the derived trial ``<trial>_seed<s>``, which reconstructs the same views (nothing is
+rendered, ingested or segmented again) and is analysed and validated like its base.
+The validation tables keep the base trials (one sample per condition, as the paper);
+``tables/seed_spread.csv`` gives each metric's mean and spread over the seeds.
 """
 
 from __future__ import annotations
@@ -39,7 +48,7 @@ SCHEMA_DIR = Path(__file__).resolve().parent / "schemas"
 TRIAL_COLUMNS = ["trial", "condition", "source", "source_format", "mm_per_unit", "fps",
                  "rois", "curation"]
 SESSION_COLUMNS = ["session", "calibration"]
-NUMERIC_COLUMNS = ("mm_per_unit", "fps", "magnitude_mm", "start_s", "end_s")
+NUMERIC_COLUMNS = ("mm_per_unit", "fps", "magnitude_mm", "start_s", "end_s", "seed")
 IMPORTED_FORMATS = ("trajectories-h5", "ply-4dgs", "npy-xyzrgb")
 #: Frame rate of a synthetic trial whose sheet row leaves fps empty (Hz).
 DEFAULT_SYNTHETIC_FPS = 20.0
@@ -326,6 +335,7 @@ class Study:
                                    key="session", columns=SESSION_COLUMNS,
                                    config_key="sessions",
                                    schema=_schema("sessions.schema.yaml"))
+        self.seed_runs = self._derive_seed_runs()
         self._classify()
         self._check_references()
         self.compared_conditions = self._comparison_conditions()
@@ -341,22 +351,66 @@ class Study:
     def _names(self, mask) -> list[str]:
         return list(self.trials.index[mask])
 
+    def _derive_seed_runs(self) -> dict[str, str]:
+        """Add the rows of config ``validation.seeds`` (``<trial>_seed<s>``) to the sheet;
+        returns ``{seed run: its base trial}``."""
+        seeds = self.config["validation"]["seeds"]
+        if not seeds:
+            return {}
+        if len(set(seeds)) != len(seeds):
+            raise InputError(f"config validation.seeds: repeated seeds in {seeds}")
+        fmt = self.trials["source_format"]
+        bases = [t for t in self.trials.index
+                 if fmt[t] == "synthetic" and self.cell(t, "session") is not None
+                 and self.condition(t) in ("bulk", "pull")]
+        if not bases:
+            raise InputError(f"config validation.seeds: {self.trials_path} has no "
+                             "reconstructed synthetic bulk or pull trial (a synthetic row "
+                             "with a session) to run with several seeds")
+        rows, runs = [], {}
+        for base in bases:
+            own = self.cell(base, "seed")
+            if own is not None and int(own) != seeds[0]:
+                raise InputError(f"{self.trials_path}: trial {base}: seed {int(own)} "
+                                 f"differs from the first of config validation.seeds "
+                                 f"{seeds}, which the sweep's own trials run with")
+            self.trials.loc[base, "seed"] = seeds[0]
+            for seed in seeds[1:]:
+                name = f"{base}_seed{seed}"
+                if name in self.trials.index:
+                    raise InputError(f"{self.trials_path}: trial {name} is also the name "
+                                     f"of a seed run that config validation.seeds derives "
+                                     f"from {base}; rename it")
+                row = self.trials.loc[base].copy()
+                row["trial"], row["seed"] = name, seed
+                rows.append(row.rename(name))
+                runs[name] = base
+        self.trials = pd.concat([self.trials, pd.DataFrame(rows)])
+        return runs
+
     def _classify(self) -> None:
         fmt = self.trials["source_format"]
         has_session = self.trials.index.map(lambda t: self.cell(t, "session") is not None)
-        self.synthetic = self._names(fmt == "synthetic")
+        runs = self.trials.index.isin(list(self.seed_runs))
+        # Rendered, ingested, segmented and cropped: every synthetic row but the seed runs,
+        # which reconstruct their base trial's views.
+        self.synthetic = self._names((fmt == "synthetic") & ~runs)
         self.oracle = self._names(fmt == "oracle")
         self.imported = self._names(fmt.isin(IMPORTED_FORMATS))
         # Through ingest -> segment -> views -> reconstruct: recordings, and synthetic
         # trials that name a rig session.
-        self.front = self._names((fmt == "recording") | ((fmt == "synthetic") & has_session))
+        self.front = self._names(((fmt == "recording") | ((fmt == "synthetic") & has_session))
+                                 & ~runs)
         self.front_synthetic = [t for t in self.front if t in self.synthetic]
-        self.reconstructed = list(self.front)
+        self.reconstructed = [*self.front, *self.seed_runs]
         analysed = set(self.imported) | set(self.oracle) | set(self.reconstructed)
         self.analysed = [t for t in self.trials.index if t in analysed]
         # Scored against a ground truth: oracle diagnostics and reconstructed synthetic trials.
-        validated = set(self.oracle) | set(self.front_synthetic)
+        validated = set(self.oracle) | set(self.front_synthetic) | set(self.seed_runs)
         self.validated = [t for t in self.trials.index if t in validated]
+        # The validation tables' trials: one sample per condition (the seed runs' spread
+        # is tables/seed_spread.csv).
+        self.tabled = [t for t in self.validated if t not in self.seed_runs]
         self.front_sessions = sorted({self.cell(t, "session") for t in self.front})
         self.calibrated_sessions = sorted(set(self.front_sessions)
                                           | set(self.config["calibrate_sessions"]))
@@ -371,6 +425,12 @@ class Study:
         if unknown:
             raise InputError(f"{self.trials_path}: trials name session(s) {unknown} that are "
                              f"not in {self.sessions_path}")
+        seeded = [t for t in self.trials.index
+                  if self.cell(t, "seed") is not None and t not in self.reconstructed]
+        if seeded:
+            raise InputError(f"{self.trials_path}: trial(s) {seeded} have a seed, but only "
+                             "reconstructed trials (recordings, synthetic trials with a "
+                             "session) use one")
         listed = sorted(set(self.config["calibrate_sessions"]) - set(self.sessions.index))
         if listed:
             raise InputError(f"config calibrate_sessions: session(s) {listed} are not in "
@@ -402,6 +462,8 @@ class Study:
 
     def synthetic_source(self, trial: str) -> str:
         """The synthetic trial whose ground truth ``trial`` (oracle or synthetic) is scored on."""
+        if trial in self.seed_runs:
+            return self.seed_runs[trial]
         row = self.trials.loc[trial]
         return row["source"] if row["source_format"] == "oracle" else trial
 
@@ -432,9 +494,19 @@ class Study:
 
     def suggestion_views(self, trial: str) -> list[str]:
         """views.h5 of the trial (or of an oracle trial's source) for the silhouette test."""
-        if trial in self.oracle:
-            trial = self.trials.loc[trial, "source"]
+        trial = self.views_trial(trial)
         return [self.path(f"trials/{trial}/views.h5")] if trial in self.front else []
+
+    def views_trial(self, trial: str) -> str:
+        """The front trial whose views ``trial`` is made from (seed runs and oracle trials:
+        their base; else the trial itself)."""
+        if trial in self.oracle:
+            return self.trials.loc[trial, "source"]
+        return self.seed_runs.get(trial, trial)
+
+    def reconstruction_views(self, trial: str) -> str:
+        """views.h5 a reconstructed trial (or seed run) is fitted to."""
+        return self.path(f"trials/{self.views_trial(trial)}/views.h5")
 
     def source(self, trial: str) -> str:
         """The sheet's ``source`` path of a trial (``{results}`` resolved)."""
@@ -533,10 +605,22 @@ class Study:
         return dict(options, threshold_preset=preset,
                     threshold=dict(section["threshold"] or {}))
 
-    def reconstruction_options(self) -> dict:
-        """reconstruct_trial keywords: preset and overrides (config section)."""
+    def reconstruction_options(self, trial: str | None = None) -> dict:
+        """reconstruct_trial keywords: preset and overrides (config section), and the
+        trial's seed (sheet ``seed``, or a seed run's) over both."""
         section = self.config["reconstruction"]
-        return dict(preset=section["preset"], overrides=dict(section["overrides"] or {}))
+        overrides = dict(section["overrides"] or {})
+        seed = None if trial is None else self.cell(trial, "seed")
+        if seed is not None:
+            overrides["seed"] = int(seed)
+        return dict(preset=section["preset"], overrides=overrides)
+
+    def seed(self, trial: str) -> int:
+        """The reconstruction seed of a reconstructed trial (sheet, seed run or preset)."""
+        from vessel4d.reconstruct.config import preset_config
+
+        options = self.reconstruction_options(trial)
+        return preset_config(options["preset"], options["overrides"]).seed
 
     def reconstruction_threads(self) -> int:
         """Threads of one reconstruction job: the preset's torch thread count (None: 1)."""
@@ -581,6 +665,16 @@ class Study:
     @property
     def has_validation_figures(self) -> bool:
         return all(self.figure_sweep)
+
+    @property
+    def seed_sweep(self) -> list[str]:
+        """The trials of the seed spread (config ``validation.seeds``): the reconstructed
+        synthetic bulk and pull trials and their seed runs, sheet order; none without
+        seed runs."""
+        if not self.seed_runs:
+            return []
+        bases = set(self.seed_runs.values())
+        return [t for t in self.validated if t in bases or t in self.seed_runs]
 
     @property
     def has_pull_validation(self) -> bool:
@@ -629,6 +723,9 @@ class Study:
         """Every file the study's default target builds."""
         p = self.path
         each = lambda pattern, names: [p(pattern.format(t)) for t in names]  # noqa: E731
+        # Seed runs are samples for the seed spread: no videos or ParaView exports (their
+        # targets still build on request).
+        shown = [t for t in self.analysed if t not in self.seed_runs]
         outputs = [
             *each("trials/{}/summary.csv", self.analysed),
             *each("trials/{}/metrics.csv", self.analysed),
@@ -638,16 +735,18 @@ class Study:
             *each("synthetic/{}/preview_deformation.png", self.synthetic),
             *each("validation/{}.csv", self.validated),
             *each("trials/{}/curation_suggested.yaml", self.analysed),
-            *each("trials/{}/paraview", self.analysed),
-            *each("trials/{}/clusters_t0.ply", self.analysed),
+            *each("trials/{}/paraview", shown),
+            *each("trials/{}/clusters_t0.ply", shown),
             *([p("tables/auto_curation.csv")] if self.validated else []),
             *([p(f"tables/{s}.csv") for s in (*VALIDATION_TABLES, "columns")]
               if self.has_pull_validation else []),
+            *([p(f"tables/seed_spread.{ext}") for ext in ("csv", "tex")]
+              if self.seed_runs else []),
             *([p(f"figures/{n}.png") for n in VALIDATION_FIGURES]
               if self.has_validation_figures else []),
             *([p(f"tables/{n}") for n in CONDITION_TABLES] if self.compared else []),
             *([p(f"figures/{n}.png") for n in CONDITION_FIGURES] if self.compared else []),
-            *[p(f"videos/{t}_{kind}.mp4") for t in self.analysed
+            *[p(f"videos/{t}_{kind}.mp4") for t in shown
               for kind in ("displacement", "stress")],
             *[p(f"sessions/{s}/{name}") for s in self.calibrated_sessions
               for name in ("calibration.h5", "corners.png", "rig.png")],

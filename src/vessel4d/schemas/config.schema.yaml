@@ -205,6 +205,18 @@ properties:
     additionalProperties: false
     properties:
       ddof: {enum: [0, 1]}
+      seeds:
+        description: >-
+          reconstruction seeds of the validation sweep: null = one run per trial (its
+          sheet seed or the preset's); a list runs every reconstructed synthetic bulk and
+          pull trial once per seed (the first under its own name, the others as
+          <trial>_seed<s>) and writes tables/seed_spread.csv
+        oneOf:
+          - type: "null"
+          - type: array
+            items: {type: integer, minimum: 0}
+            minItems: 1
+        default: null
     required: [ddof]
   comparison:
     type: object

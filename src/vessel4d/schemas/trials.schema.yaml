@@ -62,6 +62,12 @@ properties:
   prompts:
     type: string
     description: SAM2 prompt file of this trial (docs/sam2.md)
+  seed:
+    type: integer
+    minimum: 0
+    description: >-
+      reconstruction seed of this trial (reconstructed trials only); empty = the
+      reconstruction preset's (config validation.seeds derives seed runs from it)
 required: [trial, condition, source_format]
 allOf:
   - if:
