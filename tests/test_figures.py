@@ -342,3 +342,41 @@ def test_synthetic_prefix_in_title(tmp_path, monkeypatch):
                        title="bars", synthetic=False, dpi=DPI)
     plot_heatmaps(["a"], {"m": [[1.0]]}, tmp_path / "h.png", title="SYNTHETIC: h", dpi=DPI)
     assert seen == ["SYNTHETIC: stress", "bars", "SYNTHETIC: h"]
+
+
+def test_agreement_box_and_legend_leave_the_points_visible():
+    """A stress-like agreement (slope 3: the points crowd the upper left, where the stats
+    box used to sit) moves the box and the legend to corners without points."""
+    import matplotlib.pyplot as plt
+
+    from vessel4d.figures import _clear_corners, _points_under
+
+    rng = np.random.default_rng(3)
+    x = np.concatenate([np.linspace(0.0, 0.06, 20), [0.05]])
+    y = 3.0 * x + rng.normal(0, 0.003, x.size)
+    y[-1] = 0.2  # the one point the old box hid (R3 at 5 mm)
+    fig, ax = plt.subplots(figsize=(3.5, 3.5), dpi=DPI)
+    try:
+        lim = (-0.02, 0.22)
+        ax.plot(lim, lim, label="identity")
+        ax.scatter(x, y)
+        ax.set_xlim(lim)
+        ax.set_ylim(lim)
+        box = ax.text(0.03, 0.97, "slope = 3.000\nintercept = 0.000 MPa\n$R^2$ = 0.99",
+                      transform=ax.transAxes, ha="left", va="top", fontsize=8,
+                      bbox={"boxstyle": "round,pad=0.3"})
+        legend = ax.legend(loc="lower right")
+        fig.canvas.draw()
+        renderer = fig.canvas.get_renderer()
+        centres = ax.transData.transform(np.column_stack([x, y]))
+        r = 3.0 * DPI / 72.0
+        assert _points_under(box.get_window_extent(renderer).extents, centres, r) > 0
+        _clear_corners(fig, ax, x, y, box, legend)
+        fig.canvas.draw()
+        b = box.get_window_extent(renderer)
+        g = legend.get_window_extent(renderer)
+        assert _points_under(b.extents, centres, r) == 0
+        assert _points_under(g.extents, centres, r) == 0
+        assert not b.overlaps(g)
+    finally:
+        plt.close(fig)

@@ -145,7 +145,7 @@ def test_shipped_studies_write_disjoint_outputs():
     from vessel4d.study import load_config
 
     configs = ["config/quick.yaml", "config/oracle.yaml",
-               "config/reconstruction_validation.yaml", "config/paper.yaml"]
+               "config/reconstruction_validation.yaml", "config/paper.yaml", "config/seeds.yaml"]
     outputs = {"default": set(_study().all_outputs())}
     for name in configs:
         outputs[name] = set(_study(name).all_outputs())

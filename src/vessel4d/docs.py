@@ -15,6 +15,7 @@ than its code, so a documented number cannot silently go stale. Regenerate with:
 
     snakemake --cores 2                                   # the default study -> results/
     snakemake --cores 2 --configfile config/oracle.yaml   # the oracle sweep -> results/oracle/
+    snakemake --cores 2 --configfile config/seeds.yaml    # the sweep with 3 seeds -> results/seeds/
     vessel4d docs                                         # rewrite the blocks
 
 A block whose results folder is missing is left as it is (and said so).
@@ -302,6 +303,56 @@ def run_time_line(results: Path) -> str:
     return text + "\n"
 
 
+def _spread_cell(row, digits: int, reference=None) -> str:
+    """``mean ± sd [min, max]``, or with ``reference`` ``mean ± sd (paper)``."""
+    text = f"{_f(row['mean'], digits)} ± {_f(row['sd'], digits)}"
+    if reference is None:
+        return text + f" [{_f(row['min'], digits)}, {_f(row['max'], digits)}]"
+    return text + f" ({_f(reference, digits)})"
+
+
+#: Table 1 columns the seed-spread block shows: (statistic, heading, decimals).
+_SPREAD_TABLE_1 = (("precision", "precision at 1 mm", 3), ("cd_mm", "CD (mm)", 3),
+                   ("cd_norm_recon", "CD_norm (recon spacing)", 2),
+                   ("displacement_error_mm_abs", "displacement error (mm)", 3),
+                   ("displacement_error_pct_abs", "displacement error (%)", 2),
+                   ("stress_bias_mpa_abs", "stress bias (MPa)", 4))
+_SPREAD_TABLE_S3 = (("slope", 3), ("r2", 3), ("ba_bias", 3))
+
+
+def seed_spread_table(results: Path, *, with_paper: bool = False) -> str:
+    """Table 1 and Table S3 over the seeds of ``tables/seed_spread.csv``: mean ± sample
+    SD and [min, max], or (``with_paper``) mean ± SD beside the paper's single run."""
+    table = pd.read_csv(results / "tables" / "seed_spread.csv")
+    table = table[table["source"] == "4dgs"]
+    t1 = table[table["table"] == "Table 1"].set_index(["condition", "statistic"])
+    columns = {c: i for i, c in enumerate(paper.TABLE_1_COLUMNS)}
+    lines = ["| condition | seeds | " + " | ".join(h for _, h, _ in _SPREAD_TABLE_1) + " |",
+             "|---|---|" + "---|" * len(_SPREAD_TABLE_1)]
+    for condition in dict.fromkeys(t1.index.get_level_values("condition")):
+        seeds = t1.loc[(condition, "precision"), "seeds"]
+        cells = []
+        for statistic, _, digits in _SPREAD_TABLE_1:
+            ref = None
+            if with_paper:
+                key = "cd_norm" if statistic == "cd_norm_recon" else statistic
+                ref = paper.TABLE_1.get(condition, (np.nan,) * 7)[columns[key]]
+            cells.append(_spread_cell(t1.loc[(condition, statistic)], digits, ref))
+        lines.append(f"| {condition} | {seeds} | " + " | ".join(cells) + " |")
+    lines.append("")
+    s3 = table[table["table"] == "Table S3"].set_index(["condition", "statistic"])
+    for condition in dict.fromkeys(s3.index.get_level_values("condition")):
+        metric, _, scf = condition.partition(", ")
+        ref = paper.TABLE_S3.get((metric, scf), (np.nan,) * 6)
+        parts = []
+        for statistic, digits in _SPREAD_TABLE_S3:
+            r = ref[paper.TABLE_S3_COLUMNS.index(statistic)] if with_paper else None
+            name = {"r2": "R^2", "ba_bias": "Bland-Altman bias"}.get(statistic, statistic)
+            parts.append(f"{name} {_spread_cell(s3.loc[(condition, statistic)], digits, r)}")
+        lines.append(f"- Table S3, {condition}: " + ", ".join(parts) + ".")
+    return "\n".join(lines) + "\n"
+
+
 # ----------------------------------------------------------------------------- blocks
 
 BLOCKS: tuple[Block, ...] = (
@@ -326,6 +377,11 @@ BLOCKS: tuple[Block, ...] = (
           table_s2_comparison),
     Block("benchmark-table-s3", "results", PIPELINE_SCRIPTS + ("validation_tables",),
           table_s3_comparison),
+    Block("seed-spread", "results/seeds", PIPELINE_SCRIPTS + ("seed_spread",),
+          seed_spread_table),
+    Block("seed-time", "results/seeds", PIPELINE_SCRIPTS + ("seed_spread",), run_time_line),
+    Block("benchmark-seed-spread", "results/seeds", PIPELINE_SCRIPTS + ("seed_spread",),
+          lambda r: seed_spread_table(r, with_paper=True)),
 )
 BLOCKS_BY_NAME = {block.name: block for block in BLOCKS}
 # Generated figures copied into docs/images (results-relative source, docs target).

@@ -93,6 +93,50 @@ def _overlap(a, b) -> float:
     return w * h if w > 0 and h > 0 else 0.0
 
 
+#: Axes corners a text box or legend may sit in: (x, y, ha, va, legend loc).
+_CORNERS = ((0.03, 0.97, "left", "top", "upper left"),
+            (0.97, 0.03, "right", "bottom", "lower right"),
+            (0.97, 0.97, "right", "top", "upper right"),
+            (0.03, 0.03, "left", "bottom", "lower left"))
+
+
+def _points_under(extent, centres, r: float) -> int:
+    x0, y0, x1, y1 = extent
+    return int(np.sum((centres[:, 0] + r > x0) & (centres[:, 0] - r < x1)
+                      & (centres[:, 1] + r > y0) & (centres[:, 1] - r < y1)))
+
+
+def _clear_corners(fig, ax, x, y, box, legend, *, marker_pt: float = 3.0) -> None:
+    """Move ``box`` (an axes-fraction text) and then ``legend`` to the corners of ``ax``
+    that cover the fewest scatter points (ties: the order of :data:`_CORNERS`), so that
+    neither hides data. Deterministic."""
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    centres = ax.transData.transform(np.column_stack([x, y]))
+    r = marker_pt * fig.dpi / 72.0
+
+    def covered(artist):
+        return _points_under(artist.get_window_extent(renderer).extents, centres, r)
+
+    counts = []
+    for bx, by, ha, va, _ in _CORNERS:
+        box.set_position((bx, by))
+        box.set_ha(ha)
+        box.set_va(va)
+        counts.append(covered(box))
+    best = int(np.argmin(counts))
+    bx, by, ha, va, _ = _CORNERS[best]
+    box.set_position((bx, by))
+    box.set_ha(ha)
+    box.set_va(va)
+    counts = {}
+    for k, corner in enumerate(_CORNERS):
+        if k != best:
+            legend.set_loc(corner[4])
+            counts[k] = covered(legend)
+    legend.set_loc(_CORNERS[min(counts, key=lambda k: (counts[k], k))][4])
+
+
 def _place_point_labels(fig, ax, x, y, labels, *, obstacles=(), fontsize: float = 8,
                         marker_pt: float = 3.0) -> None:
     """Label scatter points, choosing per label the offset that overlaps least.
@@ -271,6 +315,7 @@ def plot_agreement(reference, measured, labels, path, *, quantity: str, unit: st
                 bbox={"boxstyle": "round,pad=0.3", "fc": "white", "ec": "0.7", "alpha": 0.9},
                 zorder=5)
             legend = ax_a.legend(loc="lower right", frameon=True, framealpha=0.9)
+            _clear_corners(fig, ax_a, x, y, box, legend)
 
             # (B) Bland-Altman.
             mean_pair = 0.5 * (x + y)
