@@ -144,5 +144,5 @@ def import_options(wildcards):
     return STUDY.import_options(wildcards.trial)
 
 
-def import_source(wildcards):
-    return STUDY.source(wildcards.trial)
+def import_inputs(wildcards):
+    return STUDY.import_inputs(wildcards.trial)

@@ -58,7 +58,7 @@ rule reconstruction_preview:
 
 rule import_trajectories:
     input:
-        source=import_source,
+        unpack(import_inputs),
     output:
         trajectories=results_path("trials/{trial}/trajectories.h5"),
     log:

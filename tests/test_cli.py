@@ -100,11 +100,22 @@ def test_front_commands_from_renders_to_views(tmp_path):
     # 240 of the 272 px frames resized to 120: f = 640 px * 120 / 240 = 320 px.
     np.testing.assert_allclose(art["K"][:, 0, 0], 320.0, rtol=0.01)
     dnerf = tmp_path / "dnerf"
-    _cli("export-dnerf", str(views), "--test-views", "cam5", "--out", str(dnerf))
+    _cli("export-dnerf", str(views), "--test-views", "cam5", "--fused-ply", "--fused-points",
+         "500", "--out", str(dnerf))
     import json
+
+    from plyfile import PlyData
+
+    from vessel4d.reconstruct.init import hull_points_from_views
 
     train = json.loads((dnerf / "transforms_train.json").read_text())
     assert len(train["frames"]) == 8 * 3 and 0.3 < train["camera_angle_x"] < 0.45
+    # fused.ply: the visual hull points of frame 0, in export units (50 mm per unit).
+    fused = PlyData.read(str(dnerf / "fused.ply"))["vertex"]
+    hull, colors = hull_points_from_views(views, n_points=500)
+    np.testing.assert_allclose(np.column_stack([fused["x"], fused["y"], fused["z"]]),
+                               hull / 50.0, rtol=1e-6)
+    np.testing.assert_array_equal(fused["red"], np.rint(colors[:, 0].astype(float) * 255))
     traj = tmp_path / "trajectories.h5"
     _cli("reconstruct", str(views), "--set", json.dumps({
         "coarse_iterations": 3, "fine_iterations": 3, "init_points": 300, "image_px": 60,
@@ -159,3 +170,24 @@ def test_export_vtk_of_a_trial_in_a_workflow_checkout(tmp_path):
     assert (trial / "clusters_t0.ply").read_bytes() == (tmp_path / "direct.ply").read_bytes()
     unknown = _cli("export-vtk", "nope", "--workdir", str(root), check=False)
     assert unknown.returncode == 1 and "no trial 'nope'" in unknown.stderr
+
+
+def test_import_of_reference_plys_with_the_export_record(tmp_path):
+    from test_importers import ply_folder, write_record
+
+    record = write_record(tmp_path / "dnerf", frames={"time_s": [0.0, 0.05, 0.1]})
+    folder = ply_folder(tmp_path, names=[f"time_{k:05d}.ply" for k in range(3)])
+    out = tmp_path / "trajectories.h5"
+    _cli("import", str(folder), "--format", "ply-4dgs", "--export-record",
+         str(record.parent), "--out", str(out))
+    traj = read_artifact(out, "trajectories")
+    np.testing.assert_array_equal(traj["time_s"], [0.0, 0.05, 0.1])
+    from vessel4d.io import sha256_path
+
+    assert traj.inputs["export_record"] == sha256_path(record)
+    # Four PLYs for the record's three frames: refused, and nothing written.
+    ply_folder(tmp_path, names=[f"time_{k:05d}.ply" for k in range(4)])
+    bad = _cli("import", str(folder), "--format", "ply-4dgs", "--export-record",
+               str(record), "--out", str(tmp_path / "t2.h5"), check=False)
+    assert bad.returncode == 1 and "4 PLY files, but the export" in bad.stderr
+    assert not (tmp_path / "t2.h5").exists()

@@ -15,11 +15,13 @@ import pytest
 from vessel4d.errors import InputError
 from vessel4d.io import read_artifact, write_artifact
 from vessel4d.io.importers import (
+    EXPORT_RECORD,
     SOURCE_FORMATS,
     import_npy_xyzrgb,
     import_ply_folder,
     import_trajectories_h5,
     load_trajectories,
+    read_export_record,
 )
 
 SH_C0 = 0.28209479177387814
@@ -516,3 +518,78 @@ def test_load_trajectories_unknown_format(tmp_path):
     with pytest.raises(InputError, match=r"unknown source_format 'obj'.*"
                        r"'trajectories-h5', 'ply-4dgs', 'npy-xyzrgb'"):
         load_trajectories(tmp_path / "scene.obj", "obj")
+
+
+# ------------------------------------------------------------------- export record
+
+
+def write_record(folder: Path, **fields) -> Path:
+    """A minimal export-dnerf record (the fields the importer reads)."""
+    import yaml
+
+    record = {"frames": {"time_s": [0.0, 0.25]}, "scale_mm_per_unit": 50.0,
+              "import_with": {"source_format": "ply-4dgs", "mm_per_unit": 50.0},
+              "views": [{"name": "cam1", "split": "train"}, {"name": "cam5", "split": "test"}]}
+    record.update(fields)
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / EXPORT_RECORD
+    path.write_text(yaml.safe_dump(record))
+    return path
+
+
+def test_export_record_fields(tmp_path):
+    path = write_record(tmp_path / "dnerf")
+    record = read_export_record(path.parent)
+    assert record["path"] == path and record["mm_per_unit"] == 50.0
+    assert record["test_views"] == ["cam5"]
+    np.testing.assert_array_equal(record["time_s"], [0.0, 0.25])
+    folder = ply_folder(tmp_path)
+    out = import_ply_folder(folder, export_record=path)
+    np.testing.assert_array_equal(out["time_s"], [0.0, 0.25])
+    np.testing.assert_allclose(out["positions"],
+                               import_ply_folder(folder, mm_per_unit=50.0, fps=4.0)["positions"])
+    # The dispatcher passes the record on, and refuses it for formats with no use for it.
+    np.testing.assert_array_equal(
+        load_trajectories(folder, "ply-4dgs", export_record=path)["time_s"], [0.0, 0.25])
+    with pytest.raises(InputError, match="ply-4dgs imports only, not of 'npy-xyzrgb'"):
+        load_trajectories(tmp_path / "x.npy", "npy-xyzrgb", fps=1.0, export_record=path)
+
+
+@pytest.mark.parametrize("fields, phrase", [
+    ({"frames": {"time_s": "0, 1"}}, "frames.time_s must be a list of frame times"),
+    ({"frames": None}, "frames.time_s must be a list"),
+    ({"import_with": {"mm_per_unit": -1}}, "import_with.*mm_per_unit must be a finite"),
+    ({"views": [{"name": "cam1"}]}, r"field views must be a list of \{name, split\}"),
+    ({"frames": {"time_s": [0.0, 0.0]}}, f"{EXPORT_RECORD}: frames: time_s must be strictly"),
+])
+def test_export_record_errors(tmp_path, fields, phrase):
+    path = write_record(tmp_path / "dnerf", **fields)
+    with pytest.raises(InputError, match=phrase):
+        import_ply_folder(ply_folder(tmp_path), export_record=path)
+
+
+def test_export_record_missing_or_not_a_mapping(tmp_path):
+    with pytest.raises(InputError, match=f"{EXPORT_RECORD}: export record not found"):
+        read_export_record(tmp_path)
+    (tmp_path / EXPORT_RECORD).write_text("- a list\n")
+    with pytest.raises(InputError, match="expected a mapping"):
+        read_export_record(tmp_path)
+    (tmp_path / EXPORT_RECORD).write_text("frames: [unclosed\n")
+    with pytest.raises(InputError, match="not a readable YAML"):
+        read_export_record(tmp_path)
+
+
+def test_ply_frame_repeated_without_a_record(tmp_path):
+    rng = np.random.default_rng(3)
+    first, second = gaussian_frame(rng, 8), gaussian_frame(rng, 8)
+    folder = tmp_path / "ply"
+    folder.mkdir()
+    for k, frame in enumerate((first, second, first)):
+        write_ply(folder / f"time_{k:05d}.ply", frame)
+    with pytest.raises(InputError, match=r"time_00002.ply: every primitive is where it is "
+                       r"in time_00000.ply"):
+        import_ply_folder(folder, fps=10)
+    # One primitive moved is another state: imported.
+    moved = dict(first, x=first["x"] + np.float32(1e-3) * (np.arange(8) == 0))
+    write_ply(folder / "time_00002.ply", moved)
+    assert import_ply_folder(folder, fps=10)["positions"].shape == (3, 8, 3)

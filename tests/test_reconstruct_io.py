@@ -371,6 +371,69 @@ def test_dnerf_export_errors(blob_views, tmp_path):
         interop.export_dnerf(rect, tmp_path / "z", test_views=(), progress=False)
 
 
+def _reference_perframe_plys(export, model_dir):
+    """What the reference's export_perframe_3DGS.py writes after training on ``export``:
+    ``gaussian_pertimestamp/time_<index:05d>.ply``, one per test camera (the order of
+    transforms_test.json), each the Gaussians at that camera's normalised time; here a
+    deformation that moves 4 Gaussians along +y by 0.01 units per unit of time."""
+    from plyfile import PlyData, PlyElement
+
+    folder = model_dir / "gaussian_pertimestamp"
+    folder.mkdir(parents=True)
+    base = np.array([[0.1, 0.2, 0.3], [-0.4, 0.0, 0.2], [0.0, -0.1, 0.0], [0.3, 0.3, -0.2]])
+    props = ["x", "y", "z", "f_dc_0", "f_dc_1", "f_dc_2", "opacity",
+             "scale_0", "scale_1", "scale_2"]
+    for index, frame in enumerate(_load(export, "transforms_test.json")["frames"]):
+        vertex = np.zeros(len(base), dtype=[(name, "f4") for name in props])
+        xyz = base + [0.0, 0.01 * frame["time"], 0.0]
+        for k, axis in enumerate("xyz"):
+            vertex[axis] = xyz[:, k]
+        vertex["scale_0"] = vertex["scale_1"] = vertex["scale_2"] = -4.0
+        PlyData([PlyElement.describe(vertex, "vertex")]).write(
+            str(folder / f"time_{index:05d}.ply"))
+    return folder, base
+
+
+def test_reference_perframe_plys_import_with_the_export_record(blob_views, tmp_path):
+    """export-dnerf -> (the reference's per-frame PLYs) -> ply-4dgs import: the frame
+    times and the scale come from the record; two test views double the PLYs, which the
+    import refuses with and without the record instead of doubling the frames."""
+    from vessel4d.io.importers import import_ply_folder
+
+    b = blob_views
+    one = interop.export_dnerf(b["path"], tmp_path / "one", test_views=("cam3",),
+                               scale_mm_per_unit=40.0, progress=False)
+    plys, base = _reference_perframe_plys(one, tmp_path / "model_one")
+    out = import_ply_folder(plys, export_record=one)   # the folder holding the record
+    np.testing.assert_array_equal(out["time_s"], [0.0, 0.05, 0.1])
+    expected = (base[None] + np.array([0.0, 0.5, 1.0])[:, None, None] * [0, 0.01, 0]) * 40.0
+    np.testing.assert_allclose(out["positions"], expected, rtol=1e-6, atol=1e-5)
+    np.testing.assert_allclose(out["scales"], np.exp(-4.0) * 40.0, rtol=1e-6)
+    with pytest.raises(InputError, match="mm_per_unit 50.0 differs from the 40.0"):
+        import_ply_folder(plys, export_record=one / interop.EXPORT_RECORD, mm_per_unit=50.0)
+    with pytest.raises(InputError, match="not both"):
+        import_ply_folder(plys, export_record=one, fps=20.0)
+
+    two = interop.export_dnerf(b["path"], tmp_path / "two", test_views=("cam2", "cam3"),
+                               progress=False)
+    doubled, _ = _reference_perframe_plys(two, tmp_path / "model_two")
+    assert len(list(doubled.glob("*.ply"))) == 6
+    with pytest.raises(InputError, match=r"6 PLY files, but the export .* has 3 frames "
+                       r"\(.*one PLY per test camera.*\['cam2', 'cam3'\] x 3 frames"):
+        import_ply_folder(doubled, export_record=two)
+    # Without the record the repeat of time 0 at index 3 gives it away.
+    with pytest.raises(InputError, match=r"time_00003.ply: every primitive is where it is "
+                       r"in time_00000.ply.*one PLY per test camera"):
+        import_ply_folder(doubled, fps=20.0)
+    (doubled / "time_00005.ply").unlink()
+    (doubled / "time_00004.ply").unlink()
+    (doubled / "time_00003.ply").unlink()
+    (doubled / "time_00002.ply").unlink()
+    with pytest.raises(InputError, match="2 PLY files, but the export .* has 3 frames; "
+                       "expected one PLY per frame"):
+        import_ply_folder(doubled, export_record=two)
+
+
 def test_recentering_puts_the_origin_on_the_axis():
     K, R, t = _export_cameras()
     for v in range(3):

@@ -283,3 +283,36 @@ def _with_seeds(seeds):
 def test_impossible_seeds_are_refused(tmp_path, seeds, sheet, message):
     with pytest.raises(InputError, match=message):
         _seeded_study(tmp_path, seeds, sheet)
+
+
+def test_a_ply_4dgs_row_takes_its_times_from_an_export_record(tmp_path):
+    from vessel4d.study import Study, load_config
+
+    root = _checkout(tmp_path)
+    header = ("trial\tcondition\tsource\tsource_format\tmm_per_unit\tfps\trois\tcuration"
+              "\texport_record\n")
+    row = "ply\tpull\tmodel/gaussian_pertimestamp\tply-4dgs\t{mm}\t{fps}\tr.yaml\t\t{rec}\n"
+    sheet = root / "config" / "t.tsv"
+    (root / "dnerf").mkdir()
+    sheet.write_text(header + row.format(mm="", fps="", rec="dnerf"))
+    study = Study(load_config(workdir=root), workdir=root)
+    assert study.import_inputs("ply") == {"source": "model/gaussian_pertimestamp",
+                                          "export_record": "dnerf/vessel4d_export.yaml"}
+    assert study.import_options("ply") == dict(source_format="ply-4dgs", mm_per_unit=None,
+                                               fps=None)
+    sheet.write_text(header + row.format(mm="50", fps="20", rec="dnerf/vessel4d_export.yaml"))
+    with pytest.raises(InputError, match=r"\['ply'\] have fps and an export_record.*leave "
+                                         r"fps empty"):
+        Study(load_config(workdir=root), workdir=root)
+    # Without a record, fps and mm_per_unit are required; a record is for ply-4dgs only.
+    sheet.write_text(header + row.format(mm="", fps="", rec=""))
+    with pytest.raises(InputError, match=r"row 1 \(ply\), row: 'fps' is a required property"):
+        Study(load_config(workdir=root), workdir=root)
+    sheet.write_text(header + row.format(mm="1", fps="20", rec="dnerf").replace(
+        "ply-4dgs", "npy-xyzrgb"))
+    with pytest.raises(InputError, match=r"row 1 \(ply\), source_format: 'ply-4dgs' was "
+                                         r"expected"):
+        Study(load_config(workdir=root), workdir=root)
+    sheet.write_text(SHEET)
+    assert Study(load_config(workdir=root), workdir=root).import_inputs("tube_pull") == {
+        "source": "results/examples/tube_pull_2mm.npy"}

@@ -54,7 +54,7 @@ def _synthesize(args) -> None:
 
 def _import(args) -> None:
     run_stage(stages.import_trajectories, args.source, args.out, source_format=args.format,
-              mm_per_unit=args.mm_per_unit, fps=args.fps)
+              mm_per_unit=args.mm_per_unit, fps=args.fps, export_record=args.export_record)
 
 
 def _analysis_settings():
@@ -221,8 +221,17 @@ def _reconstruct(args) -> None:
 def _export_dnerf(args) -> None:
     from vessel4d.reconstruct.interop import export_dnerf
 
+    init_points = None
+    if args.fused_ply:
+        from vessel4d.reconstruct.init import hull_points_from_views
+
+        # Carved here, before the export folder exists, so that a refusal leaves nothing.
+        try:
+            init_points = hull_points_from_views(args.views, n_points=args.fused_points)
+        except InputError as exc:
+            raise SystemExit(f"vessel4d export-dnerf: {exc}") from None
     run_stage(export_dnerf, args.views, args.out, test_views=tuple(args.test_views),
-              scale_mm_per_unit=args.mm_per_unit)
+              scale_mm_per_unit=args.mm_per_unit, init_points=init_points)
 
 
 def _export_vtk(args) -> None:
@@ -327,8 +336,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("source")
     p.add_argument("--format", required=True,
                    choices=("trajectories-h5", "ply-4dgs", "npy-xyzrgb"))
-    p.add_argument("--mm-per-unit", type=float, default=1.0)
-    p.add_argument("--fps", type=float)
+    p.add_argument("--mm-per-unit", type=float,
+                   help="millimetres per source unit (default 1, or the export record's)")
+    p.add_argument("--fps", type=float, help="frame rate of the exported frames (Hz)")
+    p.add_argument("--export-record", metavar="PATH",
+                   help="ply-4dgs: the vessel4d_export.yaml (or folder) of the export-dnerf "
+                        "the model was trained on; gives the frame times and the scale")
     p.add_argument("--out", required=True)
     p.set_defaults(func=_import)
 
@@ -418,6 +431,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--test-views", nargs="+", default=["cam5"])
     p.add_argument("--mm-per-unit", type=float, default=50.0,
                    help="scene units of the export (import the PLYs back with the same value)")
+    p.add_argument("--fused-ply", action="store_true",
+                   help="also write fused.ply, points on the visual hull of frame 0's masks, "
+                        "which the reference trains from instead of random points")
+    p.add_argument("--fused-points", type=int, default=20_000,
+                   help="number of fused.ply points (default 20000)")
     p.add_argument("--out", required=True, help="output folder")
     p.set_defaults(func=_export_dnerf)
 

@@ -431,6 +431,12 @@ class Study:
             raise InputError(f"{self.trials_path}: trial(s) {seeded} have a seed, but only "
                              "reconstructed trials (recordings, synthetic trials with a "
                              "session) use one")
+        timed_twice = [t for t in self.imported if self.cell(t, "export_record") is not None
+                       and self.cell(t, "fps") is not None]
+        if timed_twice:
+            raise InputError(f"{self.trials_path}: trial(s) {timed_twice} have fps and an "
+                             "export_record, which both give the frame times; leave fps "
+                             "empty (the record holds the exported frames' times)")
         listed = sorted(set(self.config["calibrate_sessions"]) - set(self.sessions.index))
         if listed:
             raise InputError(f"config calibrate_sessions: session(s) {listed} are not in "
@@ -630,10 +636,24 @@ class Study:
         return preset_config(section["preset"], section["overrides"] or {}).threads or 1
 
     def import_options(self, trial: str) -> dict:
-        fps = self.cell(trial, "fps")
+        fps, scale = self.cell(trial, "fps"), self.cell(trial, "mm_per_unit")
         return dict(source_format=self.source_format(trial),
-                    mm_per_unit=float(self.trials.loc[trial, "mm_per_unit"]),
+                    mm_per_unit=None if scale is None else float(scale),
                     fps=None if fps is None else float(fps))
+
+    def import_inputs(self, trial: str) -> dict[str, str]:
+        """The files an import reads: ``source`` and, where the sheet names one, the
+        ``export_record`` of the export-dnerf the model was trained on."""
+        from vessel4d.io.importers import EXPORT_RECORD
+
+        inputs = {"source": self.source(trial)}
+        record = self.cell(trial, "export_record")
+        if record is not None:
+            record = self.in_study(record)
+            if (self.workdir / record).is_dir():
+                record = str(Path(record) / EXPORT_RECORD)
+            inputs["export_record"] = record
+        return inputs
 
     def validation_source(self, trial: str) -> str:
         """The source label of a validation row: the oracle, or our 4DGS reconstruction."""

@@ -7,5 +7,6 @@ run_snakemake_stage(
     import_trajectories,
     snakemake.input.source,
     snakemake.output.trajectories,
+    export_record=snakemake.input.get("export_record"),
     **snakemake.params.options,
 )

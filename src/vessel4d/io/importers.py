@@ -12,7 +12,9 @@ Supported sources (:data:`SOURCE_FORMATS`):
     An existing ``trajectories`` artifact (:func:`import_trajectories_h5`).
 ``"ply-4dgs"``
     A folder of per-frame PLY files as written by the reference 4DGaussians
-    implementation (:func:`import_ply_folder`).
+    implementation (:func:`import_ply_folder`); its frame times and scale may come
+    from the record of the ``vessel4d export-dnerf`` it was trained on
+    (:func:`read_export_record`).
 ``"npy-xyzrgb"``
     A NumPy ``.npy`` array of shape (T, N, 6) holding XYZRGB
     (:func:`import_npy_xyzrgb`).
@@ -24,6 +26,7 @@ unpickled.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 import re
@@ -31,20 +34,27 @@ from pathlib import Path
 
 import numpy as np
 import plyfile
+import yaml
 
 from vessel4d.errors import InputError
 from vessel4d.io.artifact import read_artifact
 
 __all__ = [
+    "EXPORT_RECORD",
     "SOURCE_FORMATS",
+    "export_record_path",
     "import_npy_xyzrgb",
     "import_ply_folder",
     "import_trajectories_h5",
     "load_trajectories",
+    "read_export_record",
 ]
 
 #: Values accepted by :func:`load_trajectories` for ``source_format``.
 SOURCE_FORMATS = ("trajectories-h5", "ply-4dgs", "npy-xyzrgb")
+
+#: File name of the record ``vessel4d export-dnerf`` writes into its export folder.
+EXPORT_RECORD = "vessel4d_export.yaml"
 
 #: Zeroth-order real spherical harmonic, Y_0^0 = 1 / (2 sqrt(pi)).
 SH_C0 = 0.28209479177387814
@@ -223,9 +233,10 @@ def _to_float32(values: np.ndarray, what: str, path) -> np.ndarray:
 def import_ply_folder(
     folder: str | os.PathLike,
     *,
-    mm_per_unit: float = 1.0,
+    mm_per_unit: float | None = None,
     fps: float | None = None,
     time_s=None,
+    export_record: str | os.PathLike | None = None,
 ) -> dict[str, np.ndarray]:
     """Import a folder of per-frame 4DGaussians PLY files.
 
@@ -238,18 +249,31 @@ def import_ply_folder(
     Colour and opacity are taken from the first frame; only positions and scales
     are read from later frames.
 
+    The reference's ``export_perframe_3DGS.py`` writes
+    ``<model_path>/gaussian_pertimestamp/time_<index:05d>.ply``, one file per *test
+    camera* (``index`` counts the test frames), each the Gaussians at that camera's
+    time. With one test view that is one file per frame; with two, every time
+    appears twice. Two frames with identical positions of every primitive are
+    therefore refused (a deformation field gives different times different
+    positions), and with ``export_record`` the file count must equal the export's
+    frame count.
+
     Parameters
     ----------
     folder : path-like
         Folder of per-frame ``.ply`` files.
-    mm_per_unit : float, keyword-only
+    mm_per_unit : float, optional, keyword-only
         Millimetres per reconstruction unit (finite, > 0); positions and scales
-        are multiplied by it.
+        are multiplied by it. Default: the export record's
+        ``import_with.mm_per_unit``, or 1 without a record.
     fps : float, optional, keyword-only
         Frame rate in frames per second (> 0); frame ``k`` is at ``k / fps`` s.
     time_s : array-like of shape (T,), optional, keyword-only
         Explicit frame times in s (finite, strictly increasing). Exactly one of
-        ``fps`` and ``time_s`` must be given.
+        ``fps``, ``time_s`` and ``export_record`` must be given.
+    export_record : path-like, optional, keyword-only
+        The ``vessel4d_export.yaml`` of the ``export-dnerf`` folder the model was
+        trained on (or that folder): the frame times are its ``frames.time_s``.
 
     Returns
     -------
@@ -266,13 +290,31 @@ def import_ply_folder(
         Missing folder, no ``.ply`` files, a stem without a frame number,
         duplicate frame numbers, an unreadable file, missing vertex properties,
         a primitive count that differs between frames, NaN/inf values, fewer
-        than 2 frames, no primitives, or bad ``mm_per_unit``/``fps``/``time_s``.
+        than 2 frames, no primitives, two frames with identical positions, a
+        file count other than the export record's frame count, a bad record, or
+        bad ``mm_per_unit``/``fps``/``time_s``.
     """
     folder = Path(folder)
     files = _ordered_ply_files(folder)
-    scale_mm = _check_mm_per_unit(mm_per_unit, folder)
+    if export_record is not None:
+        record = read_export_record(export_record)
+        if fps is not None or time_s is not None:
+            raise InputError(f"{folder}: give the frame times once: export_record "
+                             f"({record['path']}) or fps/time_s, not both")
+        if mm_per_unit is None:
+            mm_per_unit = record["mm_per_unit"]
+        elif not math.isclose(_check_mm_per_unit(mm_per_unit, folder),
+                              record["mm_per_unit"], rel_tol=1e-9):
+            raise InputError(f"{folder}: mm_per_unit {mm_per_unit!r} differs from the "
+                             f"{record['mm_per_unit']!r} mm per unit the export "
+                             f"{record['path']} was written in; leave mm_per_unit out")
+        _check_against_record(files, record, folder)
+    scale_mm = _check_mm_per_unit(1.0 if mm_per_unit is None else mm_per_unit, folder)
     _check_frame_count(len(files), folder)
-    times = _resolve_time(len(files), fps, time_s, folder)
+    if export_record is None:
+        times = _resolve_time(len(files), fps, time_s, folder)
+    else:
+        times = _resolve_time(len(files), None, record["time_s"], f"{record['path']}: frames")
 
     first = files[0]
     vertices = _read_vertices(first, _PLY_FIRST_FRAME_PROPS)
@@ -288,6 +330,7 @@ def import_ply_folder(
     n_frames = len(files)
     positions = np.empty((n_frames, n_prim, 3), dtype=np.float32)
     scales = np.empty((n_frames, n_prim, 3), dtype=np.float32)
+    seen: dict[bytes, int] = {}  # digest of a frame's positions -> its index
     for k, path in enumerate(files):
         if k:
             vertices = _read_vertices(path, _PLY_FRAME_PROPS)
@@ -299,6 +342,7 @@ def import_ply_folder(
                 )
         positions[k] = _to_float32(_columns(vertices, _XYZ, path) * scale_mm,
                                    "positions (x y z)", path)
+        _refuse_repeated_frame(positions, k, seen, files)
         with np.errstate(over="ignore"):
             sigma = np.exp(_columns(vertices, _SCALE, path)) * scale_mm
         scales[k] = _to_float32(sigma, "scales (exp(scale_0..2))", path)
@@ -310,6 +354,101 @@ def import_ply_folder(
         "scales": scales,
         "time_s": times,
     }
+
+
+def export_record_path(path: str | os.PathLike) -> Path:
+    """``path``, or the :data:`EXPORT_RECORD` inside it when it is a folder."""
+    path = Path(path)
+    return path / EXPORT_RECORD if path.is_dir() else path
+
+
+def read_export_record(path: str | os.PathLike) -> dict:
+    """Frame times, scale and views of a ``vessel4d export-dnerf`` record.
+
+    Parameters
+    ----------
+    path : path-like
+        ``vessel4d_export.yaml``, or the export folder that holds it.
+
+    Returns
+    -------
+    dict
+        ``path`` (Path of the YAML file), ``time_s`` (T,) float64 s (the
+        exported frames' times), ``mm_per_unit`` (float, mm per exported unit),
+        ``test_views`` (list of str, the held-out views, in the order the
+        reference enumerates its test cameras).
+
+    Raises
+    ------
+    InputError
+        A missing or unreadable file, or a field missing or of the wrong kind.
+    """
+    path = export_record_path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: export record not found (expected the "
+                         f"{EXPORT_RECORD} that vessel4d export-dnerf writes)")
+    try:
+        record = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: not a readable YAML export record ({exc})") from None
+    if not isinstance(record, dict):
+        raise InputError(f"{path}: expected a mapping (an export record), got "
+                         f"{type(record).__name__}")
+    frames = record.get("frames")
+    times = frames.get("time_s") if isinstance(frames, dict) else None
+    if not isinstance(times, list) or not times or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in times):
+        raise InputError(f"{path}: field frames.time_s must be a list of frame times "
+                         f"(s), got {times!r}")
+    scale = (record.get("import_with") or {}).get("mm_per_unit",
+                                                  record.get("scale_mm_per_unit"))
+    views = record.get("views")
+    if not isinstance(views, list) or not all(
+            isinstance(v, dict) and {"name", "split"} <= set(v) for v in views):
+        raise InputError(f"{path}: field views must be a list of {{name, split}} "
+                         f"entries, got {views!r}")
+    return {
+        "path": path,
+        "time_s": np.asarray(times, dtype=np.float64),
+        "mm_per_unit": _check_mm_per_unit(scale, f"{path}: import_with"),
+        "test_views": [str(v["name"]) for v in views if v["split"] == "test"],
+    }
+
+
+def _check_against_record(files: list[Path], record: dict, folder: Path) -> None:
+    n_frames, n_files = len(record["time_s"]), len(files)
+    if n_files == n_frames:
+        return
+    tests = record["test_views"]
+    if n_files > n_frames:
+        why = (f"the reference's export_perframe_3DGS.py writes one PLY per test "
+               f"camera, and the export holds {len(tests)} test view(s) {tests} x "
+               f"{n_frames} frames" if n_files == len(tests) * n_frames > n_frames else
+               "extra files in the folder?")
+        raise InputError(f"{folder}: {n_files} PLY files, but the export "
+                         f"{record['path']} has {n_frames} frames ({why}); export with "
+                         f"one test view (vessel4d export-dnerf --test-views <one view>) "
+                         f"and train again, or import a folder of the first "
+                         f"{n_frames} files")
+    raise InputError(f"{folder}: {n_files} PLY files, but the export {record['path']} "
+                     f"has {n_frames} frames; expected one PLY per frame (was "
+                     f"export_perframe_3DGS.py run to the end?)")
+
+
+def _refuse_repeated_frame(positions: np.ndarray, k: int, seen: dict[bytes, int],
+                           files: list[Path]) -> None:
+    """Refuse frame ``k`` when its positions equal an earlier frame's, bit for bit."""
+    # A digest, not the bytes, keys the frames: a copy of every frame would double
+    # the memory of a paper-scale import.
+    key = hashlib.blake2b(positions[k].tobytes(), digest_size=16).digest()
+    earlier = seen.setdefault(key, k)
+    if earlier != k and np.array_equal(positions[earlier], positions[k]):
+        raise InputError(
+            f"{files[k]}: every primitive is where it is in {files[earlier].name}; a "
+            f"4D reconstruction gives two frames two states, so this is one time "
+            f"exported twice (the reference's export_perframe_3DGS.py writes one PLY "
+            f"per test camera: export with one test view, or import the record's "
+            f"frames with export_record)")
 
 
 # ------------------------------------------------------------------------------ npy
@@ -472,8 +611,9 @@ def load_trajectories(
     source: str | os.PathLike,
     source_format: str,
     *,
-    mm_per_unit: float = 1.0,
+    mm_per_unit: float | None = None,
     fps: float | None = None,
+    export_record: str | os.PathLike | None = None,
 ) -> dict[str, np.ndarray]:
     """Import trajectories from ``source`` in the format ``source_format``.
 
@@ -483,12 +623,16 @@ def load_trajectories(
         File (``trajectories-h5``, ``npy-xyzrgb``) or folder (``ply-4dgs``).
     source_format : str
         One of :data:`SOURCE_FORMATS`.
-    mm_per_unit : float, keyword-only
-        Millimetres per source unit (finite, > 0).
+    mm_per_unit : float, optional, keyword-only
+        Millimetres per source unit (finite, > 0). Default 1, or for ``ply-4dgs``
+        with ``export_record`` the record's.
     fps : float, optional, keyword-only
         Frame rate (> 0) giving ``time_s = arange(T) / fps``; required for
-        ``ply-4dgs`` and ``npy-xyzrgb``, ignored for ``trajectories-h5`` (whose
-        file carries its own ``time_s``).
+        ``npy-xyzrgb`` and for ``ply-4dgs`` without ``export_record``, ignored for
+        ``trajectories-h5`` (whose file carries its own ``time_s``).
+    export_record : path-like, optional, keyword-only
+        ``ply-4dgs`` only: the ``export-dnerf`` record whose frame times (and scale)
+        the PLYs have (:func:`import_ply_folder`).
 
     Returns
     -------
@@ -498,14 +642,20 @@ def load_trajectories(
     Raises
     ------
     InputError
-        Unknown ``source_format`` or any problem found by the importer.
+        Unknown ``source_format``, an export record for another format, or any
+        problem found by the importer.
     """
-    if source_format == "trajectories-h5":
-        return import_trajectories_h5(source, mm_per_unit=mm_per_unit)
+    if export_record is not None and source_format != "ply-4dgs":
+        raise InputError(f"{source}: an export record gives the frame times of ply-4dgs "
+                         f"imports only, not of {source_format!r}")
     if source_format == "ply-4dgs":
-        return import_ply_folder(source, mm_per_unit=mm_per_unit, fps=fps)
+        return import_ply_folder(source, mm_per_unit=mm_per_unit, fps=fps,
+                                 export_record=export_record)
+    scale = 1.0 if mm_per_unit is None else mm_per_unit
+    if source_format == "trajectories-h5":
+        return import_trajectories_h5(source, mm_per_unit=scale)
     if source_format == "npy-xyzrgb":
-        return import_npy_xyzrgb(source, mm_per_unit=mm_per_unit, fps=fps)
+        return import_npy_xyzrgb(source, mm_per_unit=scale, fps=fps)
     raise InputError(
         f"{source}: unknown source_format {source_format!r}; expected one of "
         f"{list(SOURCE_FORMATS)}"

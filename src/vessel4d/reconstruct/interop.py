@@ -51,13 +51,12 @@ from tqdm import tqdm
 
 from vessel4d.errors import InputError
 from vessel4d.io import open_artifact, sha256_path
+from vessel4d.io.importers import EXPORT_RECORD
 
 log = logging.getLogger("vessel4d")
 
 __all__ = ["EXPORT_RECORD", "blender_c2w", "export_dnerf", "recentering"]
 
-#: Name of the record of what an export wrote.
-EXPORT_RECORD = "vessel4d_export.yaml"
 #: OpenCV (x right, y down, z forward) <-> OpenGL/Blender (x right, y up, z back).
 CV_TO_GL = np.diag([1.0, -1.0, -1.0, 1.0])
 _RECENTER = ("rotate", "translate")

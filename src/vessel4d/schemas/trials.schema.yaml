@@ -28,6 +28,12 @@ properties:
     type: number
     exclusiveMinimum: 0
     description: frame rate (Hz); required unless the source carries frame times
+  export_record:
+    type: string
+    description: >-
+      ply-4dgs only: the vessel4d_export.yaml (or its folder) of the export-dnerf the
+      model was trained on; gives the frame times (then fps stays empty) and the scale
+      (then mm_per_unit may stay empty)
   rois:
     type: string
     description: ROI definition file; empty = resources/rois/<trial>.yaml (or a synthetic trial's own)
@@ -75,12 +81,30 @@ allOf:
         source_format: {enum: [trajectories-h5, ply-4dgs, npy-xyzrgb]}
     then:
       # rois may be empty: resources/rois/<trial>.yaml is then read (vessel4d.study).
-      required: [source, mm_per_unit]
+      required: [source]
   - if:
       properties:
-        source_format: {enum: [ply-4dgs, npy-xyzrgb]}
+        source_format: {enum: [trajectories-h5, npy-xyzrgb]}
+    then:
+      required: [mm_per_unit]
+  - if:
+      properties:
+        source_format: {const: npy-xyzrgb}
     then:
       required: [fps]
+  # A ply-4dgs row takes its frame times and scale from fps and mm_per_unit or from
+  # the export record (vessel4d.study refuses fps beside a record).
+  - if:
+      properties:
+        source_format: {const: ply-4dgs}
+      not: {required: [export_record]}
+    then:
+      required: [fps, mm_per_unit]
+  - if:
+      required: [export_record]
+    then:
+      properties:
+        source_format: {const: ply-4dgs}
   - if:
       properties:
         source_format: {const: oracle}
