@@ -111,6 +111,29 @@ rule seed_spread:
         "../workflow/scripts/seed_spread.py"
 
 
+rule stretch_noise:
+    input:
+        tracks=expand(results_path("trials/{trial}/tracks.h5"), trial=SEED_SWEEP),
+        gts=[STUDY.ground_truth(t) for t in SEED_SWEEP],
+    output:
+        csv=report(
+            results_path("tables/stretch_noise.csv"),
+            caption="../workflow/report/stretch_noise.rst",
+            category="Synthetic validation tables",
+        ),
+    log:
+        results_path("logs/stretch_noise.log"),
+    params:
+        trials=SEED_SWEEP,
+        conditions={t: STUDY.condition(t) for t in SEED_SWEEP},
+        seeds={t: STUDY.seed(t) for t in SEED_SWEEP},
+        coherence=STUDY.config["coherence"],
+        stress=STUDY.config["stress"],
+        code=script_code("stretch_noise"),
+    script:
+        "../workflow/scripts/stretch_noise.py"
+
+
 rule validate_front:
     input:
         gt=results_path("synthetic/{trial}/gt.h5"),

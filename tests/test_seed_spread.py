@@ -117,3 +117,71 @@ def test_stage_writes_csv_and_latex(tmp_path):
     with pytest.raises(InputError, match="different conditions"):
         seed_spread_table(paths[:-1], roi_paths, seeds, tmp_path / "t.csv", tmp_path / "t.tex")
     assert not (tmp_path / "t.csv").exists()
+
+
+# ------------------------------------------------------------- edge-stretch noise
+
+
+def _grid_case():
+    """A 6 x 6 grid of ground-truth samples 1.2 mm apart, stretched 2 % along x over
+    three frames; tracked vertices on the samples with 0.01 mm noise at the last frame,
+    plus a vertex 5 mm off the surface and a second vertex on sample 0."""
+    rng = np.random.default_rng(4)
+    xy = np.stack(np.meshgrid(np.arange(6), np.arange(6), indexing="ij"), -1).reshape(-1, 2)
+    rest = np.column_stack([xy * 1.2, np.zeros(36)])
+    gt = np.stack([rest, rest * [1.01, 1, 1], rest * [1.02, 1, 1]])
+    grid_edges = [(i * 6 + j, i * 6 + j + 1) for i in range(6) for j in range(5)]
+    grid_edges += [(i * 6 + j, (i + 1) * 6 + j) for i in range(5) for j in range(6)]
+    vertices = np.concatenate([gt, gt[:, :1] + [0, 0, 5.0], gt[:, :1]], axis=1)
+    vertices[-1, :36] += rng.normal(scale=0.01, size=(36, 3))
+    edges = np.array(grid_edges + [(0, 36), (0, 37)])
+    return vertices, edges, gt, np.array(grid_edges)
+
+
+def test_stretch_noise_matches_a_direct_computation():
+    from vessel4d.graph.coherence import spatial_coherence_filter
+    from vessel4d.validation.stretch_noise import STRETCH_NOISE_COLUMNS, stretch_noise
+
+    vertices, edges, gt, compared = _grid_case()
+    table = stretch_noise(vertices, edges, gt, iterations=(0, 1, 5))
+    assert list(table.columns) == list(STRETCH_NOISE_COLUMNS)
+    assert table["scf_iterations"].tolist() == [0, 1, 5]
+    # The off-surface vertex and the edge between two vertices on one sample are left out.
+    assert (table["n_edges"] == 60).all()
+
+    def lengths(x):
+        return np.linalg.norm(x[compared[:, 0]] - x[compared[:, 1]], axis=1)
+
+    true = lengths(gt[-1]) / lengths(gt[0])
+    # 30 edges along x stretched by 2 %, 30 across unchanged: median |lambda - 1| = 0.01.
+    np.testing.assert_allclose(table["gt_strain_median"], 0.01, rtol=1e-9)
+    mu = 1.15 / 3
+    np.testing.assert_allclose(table["gt_stress_median_mpa"],
+                               np.median(np.abs(mu * (true**2 - 1 / true))), rtol=1e-12)
+    for row in table.itertuples():
+        x = vertices if row.scf_iterations == 0 else spatial_coherence_filter(
+            vertices, edges, iterations=row.scf_iterations)
+        ours = lengths(x[-1]) / lengths(x[0])
+        assert row.stretch_error_median == pytest.approx(np.median(np.abs(ours - true)),
+                                                         rel=1e-12)
+        assert row.stretch_error_mean == pytest.approx(np.mean(ours - true), rel=1e-9,
+                                                       abs=1e-15)
+        assert row.stress_median_mpa == pytest.approx(
+            np.median(np.abs(mu * (ours**2 - 1 / ours))), rel=1e-12)
+        assert row.scf_shift_median_mm == pytest.approx(
+            np.median(np.linalg.norm(x[-1] - vertices[-1], axis=1)), abs=1e-15)
+    # 0.01 mm of noise on 1.2 mm edges: a stretch error of the order 0.01 / 1.2 * sqrt(2).
+    assert 0.002 < table["stretch_error_median"][0] < 0.02
+    assert table["scf_shift_median_mm"][0] == 0.0
+    # Smoothing removes part of the neighbour-to-neighbour noise.
+    assert table["stretch_error_median"][2] < table["stretch_error_median"][0]
+
+
+def test_stretch_noise_refuses_what_it_cannot_compare():
+    from vessel4d.validation.stretch_noise import stretch_noise
+
+    vertices, edges, gt, _ = _grid_case()
+    with pytest.raises(ValueError, match="same frames"):
+        stretch_noise(vertices[:2], edges, gt)
+    with pytest.raises(ValueError, match="no edge has both endpoints within 0.1 mm"):
+        stretch_noise(vertices + [0, 0, 1.0], edges, gt, match_mm=0.1)

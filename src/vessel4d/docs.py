@@ -353,6 +353,31 @@ def seed_spread_table(results: Path, *, with_paper: bool = False) -> str:
     return "\n".join(lines) + "\n"
 
 
+def stretch_noise_table(results: Path) -> str:
+    """``tables/stretch_noise.csv`` per condition, mean over the seeds: the true strain,
+    the stretch error of the raw tracks and after the SCF iterations, its signed mean, the
+    SCF's median vertex shift and the |sigma| medians of ours (raw, paper SCF) and the truth."""
+    table = pd.read_csv(results / "tables" / "stretch_noise.csv")
+    mean = table.groupby(["condition", "scf_iterations"], sort=False).mean(numeric_only=True)
+    counts = sorted(set(table["scf_iterations"]) - {0})
+    n_seeds = table.groupby("condition", sort=False)["seed"].nunique()
+    head = (["condition", "seeds", "true strain", "stretch error, raw"]
+            + [f"SCF {k} it.{' (paper)' if k == 1 else ''}" for k in counts]
+            + ["signed error, raw", "SCF shift (mm), 1 it.", "\\|sigma\\| raw (MPa)",
+               "\\|sigma\\| 1 it.", "\\|sigma\\| true"])
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for condition in dict.fromkeys(table["condition"]):
+        raw, one = mean.loc[(condition, 0)], mean.loc[(condition, 1)]
+        cells = [condition, str(n_seeds[condition]), f"{raw['gt_strain_median']:.4f}",
+                 f"{raw['stretch_error_median']:.4f}"]
+        cells += [f"{mean.loc[(condition, k), 'stretch_error_median']:.4f}" for k in counts]
+        cells += [f"{raw['stretch_error_mean']:+.4f}", f"{one['scf_shift_median_mm']:.4f}",
+                  f"{raw['stress_median_mpa']:.4f}", f"{one['stress_median_mpa']:.4f}",
+                  f"{raw['gt_stress_median_mpa']:.4f}"]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 # ----------------------------------------------------------------------------- blocks
 
 BLOCKS: tuple[Block, ...] = (
@@ -382,6 +407,8 @@ BLOCKS: tuple[Block, ...] = (
     Block("seed-time", "results/seeds", PIPELINE_SCRIPTS + ("seed_spread",), run_time_line),
     Block("benchmark-seed-spread", "results/seeds", PIPELINE_SCRIPTS + ("seed_spread",),
           lambda r: seed_spread_table(r, with_paper=True)),
+    Block("stretch-noise", "results/seeds", PIPELINE_SCRIPTS + ("stretch_noise",),
+          stretch_noise_table),
 )
 BLOCKS_BY_NAME = {block.name: block for block in BLOCKS}
 # Generated figures copied into docs/images (results-relative source, docs target).

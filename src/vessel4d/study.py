@@ -762,6 +762,7 @@ class Study:
               if self.has_pull_validation else []),
             *([p(f"tables/seed_spread.{ext}") for ext in ("csv", "tex")]
               if self.seed_runs else []),
+            *([p("tables/stretch_noise.csv")] if self.seed_runs else []),
             *([p(f"figures/{n}.png") for n in VALIDATION_FIGURES]
               if self.has_validation_figures else []),
             *([p(f"tables/{n}") for n in CONDITION_TABLES] if self.compared else []),
