@@ -125,7 +125,6 @@ rule stretch_noise:
         results_path("logs/stretch_noise.log"),
     params:
         trials=SEED_SWEEP,
-        conditions={t: STUDY.condition(t) for t in SEED_SWEEP},
         seeds={t: STUDY.seed(t) for t in SEED_SWEEP},
         coherence=STUDY.config["coherence"],
         stress=STUDY.config["stress"],

@@ -224,3 +224,24 @@ def test_table_s2_gt_and_our_pull_response_line_up_by_roi_and_pull():
     assert magnitudes == [1.0, 2.0] and rois == ["R2", "R1"]
     np.testing.assert_array_equal(response["displacement"], [[0.9, 1.9], [1.0, np.nan]])
     np.testing.assert_array_equal(response["stress"][0], [0.01, 0.02])
+
+
+def test_run_time_counts_the_time_jobs_ran_not_the_idle_time_between_runs(tmp_path):
+    import os
+
+    from vessel4d.docs import run_time_line
+
+    logs = tmp_path / "logs"
+    # Two overlapping jobs (0-100 s, 50-150 s), a reconstruction, and a job of a later
+    # run 850 s after: 150 + 100 s of jobs, not 1100 s of span.
+    for name, seconds, end in (("a/ingest", 100, 1_000_100), ("b/reconstruct", 100, 1_000_150),
+                               ("later", 100, 1_001_100)):
+        path = logs / f"{name}.log"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        stage = "reconstruct_trial" if "reconstruct" in name else "stage"
+        path.write_text(f"2026-01-01 INFO vessel4d: {stage} finished in {seconds:.1f} s\n")
+        os.utime(path, (end, end))
+    (logs / "no_timing.log").write_text("a log without a finished line\n")
+    line = run_time_line(tmp_path)
+    assert line.startswith("4 min 10 s of wall time with at least one job running")
+    assert line.rstrip().endswith("; 1 reconstructions of 1.7-1.7 min")

@@ -23,7 +23,6 @@ A block whose results folder is missing is left as it is (and said so).
 
 from __future__ import annotations
 
-import datetime as _dt
 import json
 import os
 import re
@@ -280,23 +279,37 @@ def front_line(results: Path, trial: str = "synth_pull_3mm") -> str:
             f"{table['iou_min'].min():.3f} or more in every view and frame.\n")
 
 
+def _busy_seconds(logs) -> float:
+    """Wall time during which at least one job ran: the union of the intervals
+    ``[end - duration, end]`` of the logs that report ``<stage> finished in X s``
+    (``end`` the log's modification time), so that idle time between runs (a study
+    resumed, or extended by one rule a day later) does not count."""
+    intervals = []
+    for path in logs:
+        found = [float(m.group(2)) for m in _FINISHED.finditer(path.read_text())]
+        if found:
+            end = path.stat().st_mtime
+            intervals.append((end - found[-1], end))
+    busy, reach = 0.0, -np.inf
+    for start, end in sorted(intervals):
+        if end > reach:
+            busy += end - max(start, reach)
+            reach = end
+    return busy
+
+
 def run_time_line(results: Path) -> str:
-    """Wall time of the run that made ``results`` and its reconstruction times."""
-    record = read_provenance(results)
+    """Wall time the jobs that made ``results`` ran and their reconstruction times."""
     logs = [p for p in (results / "logs").rglob("*.log")]
-    finished = _dt.datetime.strptime(record["finished_utc"], "%Y-%m-%dT%H:%M:%SZ").replace(
-        tzinfo=_dt.timezone.utc)
     seconds = [stage_log(results, p.parent.name, "reconstruct")["seconds"]
                for p in logs if p.name == "reconstruct.log"]
     seconds = [s for s in seconds if np.isfinite(s)]
     text = ""
     if logs:
-        first = min(p.stat().st_mtime for p in logs)
-        start = _dt.datetime.fromtimestamp(first, _dt.timezone.utc)
-        minutes, secs = divmod(int(round((finished - start).total_seconds())), 60)
-        text = (f"{minutes} min {secs} s from the first job's log to the last job (a fresh "
-                f"run; a resumed one shows the last part only; other work on the machine "
-                f"beside it is not recorded and slows it)")
+        minutes, secs = divmod(int(round(_busy_seconds(logs))), 60)
+        text = (f"{minutes} min {secs} s of wall time with at least one job running (the "
+                f"union of the jobs' logged run times; scheduling between jobs and other "
+                f"work on the machine beside them are not recorded)")
     if seconds:
         text += (f"; {len(seconds)} reconstructions of {min(seconds) / 60:.1f}-"
                  f"{max(seconds) / 60:.1f} min")

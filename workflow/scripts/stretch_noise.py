@@ -8,7 +8,6 @@ run_snakemake_stage(
     list(snakemake.input.tracks),
     list(snakemake.input.gts),
     list(snakemake.params.trials),
-    dict(snakemake.params.conditions),
     dict(snakemake.params.seeds),
     snakemake.output.csv,
     coherence=dict(snakemake.params.coherence),

@@ -12,19 +12,20 @@ from vessel4d.stages.common import PathLike, log, write_csv
 
 
 def stretch_noise_table(tracks: Sequence[PathLike], gts: Sequence[PathLike],
-                        trials: Sequence[str], conditions: Mapping[str, str],
-                        seeds: Mapping[str, int], out_csv: PathLike, *,
+                        trials: Sequence[str], seeds: Mapping[str, int], out_csv: PathLike, *,
                         coherence: Mapping | None = None, stress: Mapping | None = None,
                         iterations: Sequence[int] = (0, 1, 3, 10)) -> None:
     """``tables/stretch_noise.csv``: the edge-stretch error of each trial's raw and
     SCF-filtered tracks against its ground truth
     (:func:`vessel4d.validation.stretch_noise.stretch_noise`), one row per trial and SCF
-    iteration count, with the trial's condition and reconstruction seed.
+    iteration count, with the trial's condition (Table 1's label from the ground truth's
+    condition and magnitude: ``Bulk``, ``3 mm``) and reconstruction seed.
 
     ``tracks``, ``gts`` and ``trials`` are parallel (a seed run's ground truth is its base
     trial's); ``coherence`` and ``stress`` are the study's config sections.
     """
     from vessel4d.graph.coherence import CoherenceSettings
+    from vessel4d.tables import condition_label
     from vessel4d.io import open_artifact
     from vessel4d.metrics import StressSettings
     from vessel4d.validation.stretch_noise import stretch_noise
@@ -39,13 +40,15 @@ def stretch_noise_table(tracks: Sequence[PathLike], gts: Sequence[PathLike],
                                                                "present"))
         with open_artifact(gt_h5, "synthetic-gt") as truth:
             surface = truth["surface/points"][()]
+            label = condition_label(str(truth.attrs["condition"]),
+                                    float(truth.attrs["magnitude_mm"]))
         try:
             table = stretch_noise(vertices, edges, surface, present=present,
                                   iterations=iterations, coherence=scf, stress=material)
         except ValueError as exc:
             raise InputError(f"{tracks_h5} against {gt_h5}: {exc}") from exc
         table.insert(0, "seed", int(seeds[trial]))
-        table.insert(0, "condition", conditions[trial])
+        table.insert(0, "condition", label)
         table.insert(0, "trial", trial)
         parts.append(table)
     result = pd.concat(parts, ignore_index=True)
