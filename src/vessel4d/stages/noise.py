@@ -14,7 +14,7 @@ from vessel4d.stages.common import PathLike, log, write_csv
 def stretch_noise_table(tracks: Sequence[PathLike], gts: Sequence[PathLike],
                         trials: Sequence[str], seeds: Mapping[str, int], out_csv: PathLike, *,
                         coherence: Mapping | None = None, stress: Mapping | None = None,
-                        iterations: Sequence[int] = (0, 1, 3, 10)) -> None:
+                        iterations: Sequence[int] = (0, 1, 3, 10, 30)) -> None:
     """``tables/stretch_noise.csv``: the edge-stretch error of each trial's raw and
     SCF-filtered tracks against its ground truth
     (:func:`vessel4d.validation.stretch_noise.stretch_noise`), one row per trial and SCF
