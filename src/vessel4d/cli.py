@@ -219,19 +219,17 @@ def _reconstruct(args) -> None:
 
 
 def _export_dnerf(args) -> None:
+    from vessel4d.reconstruct.init import hull_points_from_views
     from vessel4d.reconstruct.interop import export_dnerf
 
-    init_points = None
-    if args.fused_ply:
-        from vessel4d.reconstruct.init import hull_points_from_views
+    def export_dnerf_with_hull(views, out, **options):
+        """The export, with frame 0's visual hull as fused.ply when asked for."""
+        init_points = (hull_points_from_views(views, n_points=args.fused_points)
+                       if args.fused_ply else None)
+        return export_dnerf(views, out, init_points=init_points, **options)
 
-        # Carved here, before the export folder exists, so that a refusal leaves nothing.
-        try:
-            init_points = hull_points_from_views(args.views, n_points=args.fused_points)
-        except InputError as exc:
-            raise SystemExit(f"vessel4d export-dnerf: {exc}") from None
-    run_stage(export_dnerf, args.views, args.out, test_views=tuple(args.test_views),
-              scale_mm_per_unit=args.mm_per_unit, init_points=init_points)
+    run_stage(export_dnerf_with_hull, args.views, args.out, test_views=tuple(args.test_views),
+              scale_mm_per_unit=args.mm_per_unit)
 
 
 def _export_vtk(args) -> None:

@@ -644,15 +644,13 @@ class Study:
     def import_inputs(self, trial: str) -> dict[str, str]:
         """The files an import reads: ``source`` and, where the sheet names one, the
         ``export_record`` of the export-dnerf the model was trained on."""
-        from vessel4d.io.importers import EXPORT_RECORD
+        from vessel4d.io.importers import export_record_path
 
         inputs = {"source": self.source(trial)}
         record = self.cell(trial, "export_record")
         if record is not None:
-            record = self.in_study(record)
-            if (self.workdir / record).is_dir():
-                record = str(Path(record) / EXPORT_RECORD)
-            inputs["export_record"] = record
+            inputs["export_record"] = str(export_record_path(self.in_study(record),
+                                                             root=self.workdir))
         return inputs
 
     def validation_source(self, trial: str) -> str:

@@ -296,20 +296,20 @@ def import_ply_folder(
     """
     folder = Path(folder)
     files = _ordered_ply_files(folder)
+    scale_mm = None if mm_per_unit is None else _check_mm_per_unit(mm_per_unit, folder)
     if export_record is not None:
         record = read_export_record(export_record)
         if fps is not None or time_s is not None:
             raise InputError(f"{folder}: give the frame times once: export_record "
                              f"({record['path']}) or fps/time_s, not both")
-        if mm_per_unit is None:
-            mm_per_unit = record["mm_per_unit"]
-        elif not math.isclose(_check_mm_per_unit(mm_per_unit, folder),
-                              record["mm_per_unit"], rel_tol=1e-9):
+        if scale_mm is None:
+            scale_mm = record["mm_per_unit"]
+        elif not math.isclose(scale_mm, record["mm_per_unit"], rel_tol=1e-9):
             raise InputError(f"{folder}: mm_per_unit {mm_per_unit!r} differs from the "
                              f"{record['mm_per_unit']!r} mm per unit the export "
                              f"{record['path']} was written in; leave mm_per_unit out")
         _check_against_record(files, record, folder)
-    scale_mm = _check_mm_per_unit(1.0 if mm_per_unit is None else mm_per_unit, folder)
+    scale_mm = 1.0 if scale_mm is None else scale_mm
     _check_frame_count(len(files), folder)
     if export_record is None:
         times = _resolve_time(len(files), fps, time_s, folder)
@@ -356,10 +356,11 @@ def import_ply_folder(
     }
 
 
-def export_record_path(path: str | os.PathLike) -> Path:
-    """``path``, or the :data:`EXPORT_RECORD` inside it when it is a folder."""
+def export_record_path(path: str | os.PathLike, *, root: str | os.PathLike = ".") -> Path:
+    """``path``, or the :data:`EXPORT_RECORD` inside it when it is a folder (``path``
+    relative to ``root``, which only the folder test uses)."""
     path = Path(path)
-    return path / EXPORT_RECORD if path.is_dir() else path
+    return path / EXPORT_RECORD if (Path(root) / path).is_dir() else path
 
 
 def read_export_record(path: str | os.PathLike) -> dict:

@@ -30,8 +30,7 @@ def stretch_noise_table(tracks: Sequence[PathLike], gts: Sequence[PathLike],
     from vessel4d.metrics import StressSettings
     from vessel4d.validation.stretch_noise import stretch_noise
 
-    scf = CoherenceSettings(**{k: v for k, v in (coherence or {}).items()
-                               if k in CoherenceSettings.__dataclass_fields__})
+    scf = CoherenceSettings(**(coherence or {}))
     material = StressSettings(**(stress or {}))
     parts = []
     for trial, tracks_h5, gt_h5 in zip(trials, tracks, gts, strict=True):
