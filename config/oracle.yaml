@@ -22,6 +22,7 @@ filter:
   min_radius_mm: 0.07      # drop primitives whose largest 1-sigma axis is below this (mm)
   min_opacity: 0.05        # drop primitives with opacity below this
   min_rgb_std: 0.05        # drop near-grey primitives (std of R, G, B below this)
+  min_visibility: 0.01     # drop primitives no training pixel sees (alpha T below this; not in the paper)
   per_frame_filter: false  # also drop primitives per frame where scales vary over time
 
 # Two-stage clustering at t = 0: KMeans on RGB, then DBSCAN on XYZ per colour group (Eq. 1).

@@ -303,3 +303,19 @@ def test_kmeans_color_groups_numbering_and_reduction():
 def test_cluster_shape_mismatch_raises():
     with pytest.raises(ValueError):
         cluster_primitives(np.zeros((5, 3)), np.zeros((4, 3)))
+
+
+def test_visibility_filter_keeps_what_a_training_pixel_sees():
+    visibility = np.array([0.0, 0.0099, 0.01, 0.5, np.nan])
+    assert filter_primitives(None, None, None, visibility=visibility).tolist() == \
+        [False, False, True, True, False]
+    assert filter_primitives(None, None, None, visibility=visibility,
+                             min_visibility=0.0).tolist() == [True, True, True, True, False]
+    # combined with the others: every test must pass
+    opacity = np.array([0.9, 0.9, 0.01, 0.9, 0.9])
+    assert filter_primitives(None, opacity, None, visibility=visibility).tolist() == \
+        [False, False, False, True, False]
+    with pytest.raises(ValueError, match="visibility"):
+        filter_primitives(None, None, None, visibility=np.zeros((2, 5)))
+    with pytest.raises(ValueError, match="disagree"):
+        filter_primitives(None, opacity, None, visibility=visibility[:3])

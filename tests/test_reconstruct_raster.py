@@ -10,6 +10,7 @@ matrix inverse of Sigma_2d).
 from __future__ import annotations
 
 import math
+import re
 import sys
 import types
 
@@ -89,6 +90,7 @@ def reference_render(means, quats, scales, opacities, colors, K, R, t, width, he
     passes = (alpha >= ALPHA_MIN) & valid[:, None, None]
     alpha = alpha.clamp(max=alpha_max)
     T = torch.ones(height, width, dtype=f64)
+    max_weight = torch.zeros(len(z), dtype=f64)
     done = torch.zeros(height, width, dtype=torch.bool)
     C = torch.zeros(height, width, 3, dtype=f64)
     D = torch.zeros(height, width, dtype=f64)
@@ -100,13 +102,15 @@ def reference_render(means, quats, scales, opacities, colors, K, R, t, width, he
         done = done | stop
         ok = ok & ~stop
         w = torch.where(ok, a * T, torch.zeros_like(a))
+        max_weight[i] = w.detach().max()
         C = C + w[..., None] * colors[i]
         D = D + w * z[i]
         T = torch.where(ok, test_T, T)
     acc = 1 - T
     bg = torch.as_tensor(background, dtype=f64)
     return {"image": C + (1 - acc)[..., None] * bg, "alpha": acc, "depth": D / acc.clamp_min(1e-10),
-            "means2d": means2d, "means2d_batched": means2d_batched, "visible": passes.flatten(1).any(1)}
+            "means2d": means2d, "means2d_batched": means2d_batched, "visible": passes.flatten(1).any(1),
+            "max_weight": max_weight}
 
 
 # ----------------------------------------------------------------------------- scenes
@@ -173,6 +177,11 @@ def test_random_scene_matches_dense_reference(random_case):
     assert (out.radii[ref["visible"]] > 0).all()
     assert int((out.radii > 0).sum()) - int(ref["visible"].sum()) <= 2
     assert out.alpha.max() > 1 - 1e-3 and out.n_pairs > 200
+    # Each Gaussian's largest compositing weight alpha T over the pixels: hidden and
+    # culled ones 0, and no gradient.
+    np.testing.assert_allclose(out.max_weight, ref["max_weight"], atol=1e-10)
+    assert (out.max_weight[10:12] == 0).all() and (out.max_weight == 0).any()
+    assert out.max_weight.dtype == torch.float64 and not out.max_weight.requires_grad
     no_stop = rasterize(*_args(scene), cam, background=(0.1, 0.2, 0.3), transmittance_min=1e-300)
     assert (no_stop.image - out.image).abs().max() > 1e-4
 
@@ -231,6 +240,7 @@ def test_row_bands_with_checkpointing_equal_single_pass(random_case, monkeypatch
     for name in ("image", "alpha", "depth"):
         np.testing.assert_allclose(getattr(banded, name).detach(), getattr(out, name).detach(), atol=1e-12)
     assert banded.n_pairs == out.n_pairs
+    np.testing.assert_allclose(banded.max_weight, out.max_weight, atol=1e-12)
     w = torch.rand(out.image.shape, dtype=torch.float64, generator=torch.Generator().manual_seed(2))
     a = torch.autograd.grad((out.image * w).sum(), _args(scene), retain_graph=True)
     b = torch.autograd.grad((banded.image * w).sum(), _args(scene))
@@ -496,12 +506,22 @@ def _fake_gsplat(calls):
         meta = {"means2d": ref["means2d_batched"], "radii": radii, "isect_ids": torch.zeros(7),
                 "tile_size": 16}
         return render, ref["alpha"][None, ..., None].float(), meta
-    return types.SimpleNamespace(rasterization=rasterization)
+    return types.SimpleNamespace(rasterization=rasterization, __version__="1.5.3")
+
+
+def _install_fake_gsplat(monkeypatch, calls, *, version="1.5.3", extension=True):
+    """Put the stand-in gsplat, of ``version``, and its CUDA extension module (``_C``
+    None when ``extension`` is false, as gsplat leaves it without nvcc) in sys.modules."""
+    fake = _fake_gsplat(calls)
+    fake.__version__ = version
+    monkeypatch.setitem(sys.modules, "gsplat", fake)
+    monkeypatch.setitem(sys.modules, "gsplat.cuda._backend",
+                        types.SimpleNamespace(_C=object() if extension else None))
 
 
 def test_gsplat_wrapper_maps_arguments_and_outputs(monkeypatch):
     calls = []
-    monkeypatch.setitem(sys.modules, "gsplat", _fake_gsplat(calls))
+    _install_fake_gsplat(monkeypatch, calls)
     monkeypatch.setattr(raster_gsplat, "_require_cuda", lambda means: None)
     cam = _camera()
     scene = _random_scene(cam, seed=11, dtype=torch.float32)
@@ -540,7 +560,7 @@ def test_gsplat_wrapper_maps_arguments_and_outputs(monkeypatch):
 
 
 def test_gsplat_rejects_unsupported_thresholds(monkeypatch):
-    monkeypatch.setitem(sys.modules, "gsplat", _fake_gsplat([]))
+    _install_fake_gsplat(monkeypatch, [])
     monkeypatch.setattr(raster_gsplat, "_require_cuda", lambda means: None)
     cam = _camera()
     scene = _random_scene(cam, n=12, dtype=torch.float32)
@@ -548,6 +568,32 @@ def test_gsplat_rejects_unsupported_thresholds(monkeypatch):
         rasterize(*_args(scene), cam, backend="gsplat", transmittance_min=1e-3)
     with pytest.raises(InputError, match="float32"):
         rasterize(*_args(_random_scene(cam, n=12)), cam, backend="gsplat")
+
+
+@pytest.mark.parametrize("version, extension, message", [
+    ("1.3.0", True, r'checked against gsplat>=1\.4,<1\.6 .* gsplat 1\.3\.0 is installed'),
+    ("1.6.0", True, r"gsplat 1\.6\.0 is installed"),
+    ("1.7.0rc1", True, r"gsplat 1\.7\.0rc1 is installed"),
+    ("1.5.3+pt24cu124", False, r"gsplat 1\.5\.3\+pt24cu124 imports, but its CUDA extension "
+                               r"is missing.*nvcc"),
+])
+def test_gsplat_of_another_version_or_without_its_extension_is_refused(monkeypatch, version,
+                                                                      extension, message):
+    _install_fake_gsplat(monkeypatch, [], version=version, extension=extension)
+    monkeypatch.setattr(raster_gsplat, "_require_cuda", lambda means: None)
+    cam = _camera()
+    with pytest.raises(InputError, match=message):
+        rasterize(*_args(_random_scene(cam, n=12, dtype=torch.float32)), cam, backend="gsplat")
+    assert raster_gsplat.gsplat_available() is False
+    assert re.search(message, raster_gsplat.gsplat_problem())
+
+
+def test_gsplat_of_a_checked_version_with_its_extension_needs_only_cuda(monkeypatch):
+    _install_fake_gsplat(monkeypatch, [], version="1.4.0")
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    assert "sees no CUDA device" in raster_gsplat.gsplat_problem()
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    assert raster_gsplat.gsplat_problem() is None and raster_gsplat.gsplat_available()
 
 
 @pytest.mark.gpu

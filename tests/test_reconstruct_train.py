@@ -103,7 +103,9 @@ def test_training_lowers_the_loss_and_is_deterministic(problem):
         assert torch.equal(pa[key], pb[key]), key
 
 
-@pytest.mark.parametrize("stop_after", [6, 12, 18])   # inside coarse, at the boundary, in fine
+# Inside coarse, at the boundary, in fine, and after the last iteration (a run killed
+# before its outputs were written).
+@pytest.mark.parametrize("stop_after", [6, 12, 18, 36])
 def test_killed_run_resumes_to_the_same_result(problem, tmp_path, stop_after):
     data, points, colors, bounds = problem
     config = _small_config()
@@ -320,3 +322,58 @@ def test_reconstruct_stage_adds_the_rigid_pre_registration(problem, tmp_path):
     with pytest.raises(InputError, match="global_motion"):
         preset_config("paper", {"global_motion": "rigid"})
     assert preset_config("cpu-demo").global_motion == "translation"
+
+
+def test_reconstruct_stage_exports_each_gaussians_visibility(problem, tmp_path, monkeypatch):
+    import dataclasses
+
+    import vessel4d.reconstruct.train as train_module
+    from vessel4d.reconstruct.raster import rasterize
+    from vessel4d.reconstruct.stage import render_training_views
+
+    data, *_ = problem
+    views = tmp_path / "views.h5"
+    _write_views(views, data.cameras, data.images, data.masks)
+    out = tmp_path / "t.h5"
+    reconstruct_trial(views, out, preset="paper", progress=False,
+                      overrides={"coarse_iterations": 6, "fine_iterations": 6, "init_points": 300,
+                                 "threads": 1, "deformation": {"resolution": (8, 8, 8, 3)}})
+    traj = read_artifact(out, "trajectories")
+    visibility = traj["visibility"]
+    assert visibility.dtype == np.float32 and visibility.shape == traj["opacity"].shape
+    assert 0.0 <= visibility.min() and visibility.max() <= 1.0
+    # After six iterations the Gaussians are still faint (opacity ~0.1), so a pixel sees
+    # almost every one, none with a weight above its opacity.
+    assert (visibility > 0).mean() > 0.5
+    assert np.all(visibility <= traj["opacity"] + 1e-6)
+
+    # The visibility is the largest weight over every view and time, whatever the backend
+    # reports: a backend without weights (gsplat) is rendered again with the torch one.
+    _, points, colors, bounds = problem
+    config = _small_config()
+    result = train(data, config, init_points=points, init_colors=colors, bounds_mm=bounds,
+                   progress=False)
+    model, field = result.model, result.deformation
+    with torch.no_grad():
+        _, expected = render_training_views(model, field, data, config, keep_renders=False)
+    real = train_module.render_frame
+
+    def without_weights(*args, **kwargs):
+        return dataclasses.replace(real(*args, **kwargs), max_weight=None)
+
+    monkeypatch.setattr(train_module, "render_frame", without_weights)
+    with torch.no_grad():
+        renders, fallback = render_training_views(model, field, data, config)
+    np.testing.assert_allclose(fallback, expected, atol=1e-12)
+    assert renders.shape == (len(data.cameras), len(data.times), data.cameras[0].height,
+                             data.cameras[0].width, 3)
+    by_hand = np.zeros_like(expected)
+    with torch.no_grad():
+        for camera in data.cameras:
+            for time in data.times:
+                means, log_scales, quats = field(model.means, model.log_scales, model.quats,
+                                                 float(time))
+                by_hand = np.maximum(by_hand, rasterize(
+                    means, quats, torch.exp(log_scales), model.opacities(), model.colors(),
+                    camera).max_weight.numpy())
+    np.testing.assert_allclose(expected, by_hand, atol=1e-12)

@@ -108,10 +108,42 @@ def test_chain_is_deterministic_byte_for_byte(tmp_path, tube_npy):
 def test_xyzrgb_source_skips_and_records_filters(tmp_path, tube_npy):
     out = _run(tmp_path, tube_npy)
     clusters = read_artifact(out / "clusters.h5", "clusters")
-    assert clusters.attrs["filters_skipped"] == '["min_radius_mm","min_opacity"]'
+    assert clusters.attrs["filters_skipped"] == '["min_radius_mm","min_opacity","min_visibility"]'
     assert clusters.attrs["filters_applied"] == '["min_rgb_std"]'
     # grey wall primitives (last block of the example before floaters) are filtered out
     assert 0 < clusters["keep"].sum() < len(clusters["keep"])
+
+
+def test_visibility_filter_drops_the_primitives_no_pixel_sees(tmp_path, tube_npy):
+    from vessel4d.io import write_artifact
+    from vessel4d.reconstruct.diagnostics import trajectories_data
+
+    plain = _run(tmp_path, tube_npy, name="plain")
+    traj = read_artifact(plain / "trajectories.h5", "trajectories")
+    positions, colors = traj["positions"], traj["colors"]
+    n = positions.shape[1]
+    # Every fifth primitive unseen (0) or just below the threshold; the rest seen.
+    visibility = np.full(n, 0.4)
+    visibility[::5] = 0.0
+    visibility[1::10] = 0.0099
+    seen = tmp_path / "seen.h5"
+    write_artifact(seen, "trajectories",
+                   trajectories_data(positions, colors, np.ones(n), np.full((n, 3), 0.2),
+                                     traj["time_s"], visibility=visibility),
+                   attrs={"source_format": "vessel4d-4dgs"})
+    for threshold, name in ((0.01, "on"), (0.0, "off")):
+        stages.cluster_trajectories(seen, tmp_path / f"{name}.h5", min_visibility=threshold)
+    on = read_artifact(tmp_path / "on.h5", "clusters")
+    off = read_artifact(tmp_path / "off.h5", "clusters")
+    assert on.attrs["filters_applied"] == '["min_radius_mm","min_opacity","min_visibility","min_rgb_std"]'
+    assert off.attrs["filters_applied"] == '["min_radius_mm","min_opacity","min_rgb_std"]'
+    assert on.attrs["filters_skipped"] == off.attrs["filters_skipped"] == "[]"
+    np.testing.assert_array_equal(on["keep"], off["keep"] & (visibility >= 0.01))
+    assert on["keep"].sum() < off["keep"].sum()
+    assert on.params["min_visibility"] == 0.01
+    with pytest.raises(InputError, match="min_visibility=0.5"):
+        stages.cluster_trajectories(seen, tmp_path / "all.h5", min_visibility=0.5)
+    assert not (tmp_path / "all.h5").exists()
 
 
 def test_curation_is_applied_once_and_locked(tmp_path, tube_npy):

@@ -17,6 +17,9 @@ class FilterSettings:
                                          "below this (mm)")
     min_opacity: float = setting(0.05, "drop primitives with opacity below this")
     min_rgb_std: float = setting(0.05, "drop near-grey primitives (std of R, G, B below this)")
+    min_visibility: float = setting(0.01, "drop primitives whose largest compositing weight "
+                                         "alpha T over the training pixels is below this "
+                                         "(needs the trajectories' visibility; 0: off)")
     per_frame_filter: bool = setting(False, "also drop primitives per frame where scales "
                                             "vary over time")
 
@@ -29,13 +32,18 @@ def filter_primitives(
     min_radius_mm: float = FilterSettings.min_radius_mm,
     min_opacity: float = FilterSettings.min_opacity,
     min_rgb_std: float = FilterSettings.min_rgb_std,
+    visibility: np.ndarray | None = None,
+    min_visibility: float = FilterSettings.min_visibility,
 ) -> np.ndarray:
     """Keep primitives that are large enough, opaque enough and coloured.
 
     A primitive is kept where ``max(scales) >= min_radius_mm``, ``opacity >=
     min_opacity`` and the population standard deviation of its three RGB channels
-    is ``>= min_rgb_std`` (near-grey, background-like primitives have std ~ 0).
-    Non-finite values fail every test.
+    is ``>= min_rgb_std`` (near-grey, background-like primitives have std ~ 0); with a
+    ``visibility``, also where it is ``>= min_visibility`` (not in the paper: the fit of
+    an opaque tube fills its volume with primitives that no training pixel sees, and
+    their cluster centroids sit inside the wall; docs/curation.md). Non-finite values
+    fail every test.
 
     Parameters
     ----------
@@ -47,6 +55,11 @@ def filter_primitives(
         RGB in [0, 1]. ``None`` skips the colour test.
     min_radius_mm, min_opacity, min_rgb_std : float
         Thresholds (paper: 0.07 mm, 0.05, 0.05).
+    visibility : ndarray, shape (N,), or None, keyword-only
+        Largest compositing weight ``alpha T`` of each primitive over the training
+        pixels, in [0, 1]. ``None`` skips the visibility test.
+    min_visibility : float, keyword-only
+        Its threshold.
 
     Returns
     -------
@@ -74,8 +87,14 @@ def filter_primitives(
         if colors.ndim not in (2, 3) or colors.shape[-1] != 3:
             raise ValueError(f"colors must be (N, 3) or (T, N, 3), got {colors.shape}")
         tests.append(np.isfinite(colors).all(axis=-1) & (np.std(colors, axis=-1) >= min_rgb_std))
+    if visibility is not None:
+        visibility = np.asarray(visibility, dtype=float)
+        if visibility.ndim != 1:
+            raise ValueError(f"visibility must be (N,), got {visibility.shape}")
+        tests.append(np.isfinite(visibility) & (visibility >= min_visibility))
     if not tests:
-        raise ValueError("filter_primitives needs at least one of scales_mm, opacity, colors")
+        raise ValueError("filter_primitives needs at least one of scales_mm, opacity, colors, "
+                         "visibility")
     n = {t.shape[-1] for t in tests}
     if len(n) != 1:
         raise ValueError(f"inputs disagree on the number of primitives: {sorted(n)}")

@@ -71,7 +71,7 @@ def _d(name, dims, unit, dtype, doc, required=True):
 
 TRAJECTORIES = FormatSpec(
     name="trajectories",
-    version="1.0.0",
+    version="1.1.0",  # 1.1: optional visibility
     doc="Per-frame Gaussian primitives of a reconstruction (or an imported export).",
     datasets=(
         _d("positions", ("frame", "primitive", "xyz"), "mm", "float32",
@@ -85,6 +85,10 @@ TRAJECTORIES = FormatSpec(
         _d("time_s", ("frame",), "s", "float64", "frame times, t = 0 at pullback onset"),
         _d("valid", ("frame", "primitive"), "1", "bool",
            "False where a primitive is missing in a frame", required=False),
+        _d("visibility", ("primitive",), "1", "float32",
+           "largest compositing weight alpha T of the primitive over every training pixel "
+           "(view and frame) of the reconstruction, in [0, 1]; 0: no pixel sees it",
+           required=False),
     ),
     attrs={"source_format": "format the primitives were imported from"},
 )

@@ -110,7 +110,8 @@ def psnr_table(renders, targets, masks=None, *, view_names=None):
     return pd.DataFrame(rows)
 
 
-def trajectories_data(positions, colors, opacity, scales, time_s, *, valid=None) -> dict:
+def trajectories_data(positions, colors, opacity, scales, time_s, *, valid=None,
+                      visibility=None) -> dict:
     """Check and cast a reconstruction for ``write_artifact(path, "trajectories", ...)``.
 
     Parameters
@@ -127,12 +128,15 @@ def trajectories_data(positions, colors, opacity, scales, time_s, *, valid=None)
         Frame times (s), strictly increasing.
     valid : array_like of bool, shape (T, N), optional, keyword-only
         False where a primitive is missing in a frame.
+    visibility : array_like, shape (N,), optional, keyword-only
+        Each primitive's largest compositing weight ``alpha T`` over the training
+        pixels, in [0, 1] (the filter stage's ``min_visibility``).
 
     Returns
     -------
     dict of str to ndarray
         ``positions``/``colors``/``opacity``/``scales`` float32, ``time_s`` float64
-        (and ``valid`` bool); pass it with ``attrs={"source_format":
+        (and ``valid`` bool, ``visibility`` float32); pass it with ``attrs={"source_format":
         SOURCE_FORMAT}``.
 
     Raises
@@ -179,4 +183,10 @@ def trajectories_data(positions, colors, opacity, scales, time_s, *, valid=None)
             raise InputError(f"trajectories: valid must be bool of shape {(n_frames, n_prim)}, "
                              f"got {val.dtype} {val.shape}")
         data["valid"] = val
+    if visibility is not None:
+        vis = np.asarray(visibility, dtype=np.float64)
+        if vis.shape != (n_prim,) or not np.all(np.isfinite(vis)) or vis.min() < 0 or vis.max() > 1:
+            raise InputError(f"trajectories: visibility must be ({n_prim},) in [0, 1], got "
+                             f"shape {vis.shape}, range [{np.nanmin(vis):.4g}, {np.nanmax(vis):.4g}]")
+        data["visibility"] = vis.astype(np.float32)
     return data

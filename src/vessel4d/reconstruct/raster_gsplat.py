@@ -4,13 +4,14 @@ Maps :class:`~vessel4d.reconstruct.raster.RasterCamera` and the activated Gaussi
 parameters onto gsplat's documented API and gsplat's outputs back onto
 :class:`~vessel4d.reconstruct.raster.RenderOutput`, so the trainer does not care which
 backend ran. Differences from the ``torch`` backend that cannot be configured in
-gsplat (see ``docs/reconstruction_raster.md``): alpha is clamped at 0.999 instead of
+gsplat 1.4-1.5 (see ``docs/reconstruction_raster.md``): alpha is clamped at 0.999 instead of
 ``alpha_max``, a pixel stops when ``T <= 1e-4`` (torch: ``T < transmittance_min``), and
 gsplat finds (tile, Gaussian) pairs from its own footprint radius.
 """
 
 from __future__ import annotations
 
+import importlib
 import logging
 
 import torch
@@ -18,7 +19,8 @@ import torch
 from vessel4d.errors import InputError
 from vessel4d.reconstruct.raster_types import RasterCamera, RasterSettings, RenderOutput
 
-__all__ = ["GSPLAT_ALPHA_MIN", "GSPLAT_TRANSMITTANCE_MIN", "gsplat_available", "rasterize_gsplat"]
+__all__ = ["GSPLAT_ALPHA_MIN", "GSPLAT_TRANSMITTANCE_MIN", "GSPLAT_VERSIONS", "gsplat_available",
+           "gsplat_problem", "rasterize_gsplat"]
 
 log = logging.getLogger("vessel4d")
 
@@ -29,23 +31,70 @@ _FAR_MM = 1e10  # no far culling (the torch backend has none either)
 
 _INSTALL_HINT = ('backend="gsplat" needs the gsplat package and a CUDA GPU: install the extra with '
                  'pip install ".[gpu]" on a machine with CUDA, or use backend="torch"')
+#: gsplat releases this wrapper was checked against, [low, high) (the extra ``gpu``):
+#: gsplat's main branch lowers the alpha clamp from 0.999 to 0.99 and culls more.
+GSPLAT_VERSIONS = ((1, 4), (1, 6))
+
+
+def _release(text: str) -> tuple[int, ...]:
+    """``"1.5.3"`` -> (1, 5, 3); a suffix (``1.5.3+pt24cu121``, ``1.6.0rc1``) ends it."""
+    parts = []
+    for piece in str(text).split("."):
+        digits = len(piece) - len(piece.lstrip("0123456789"))
+        if digits == 0:
+            break
+        parts.append(int(piece[:digits]))
+        if digits < len(piece):
+            break
+    return tuple(parts)
 
 
 def _import_gsplat():
+    """The gsplat module, once its version is in :data:`GSPLAT_VERSIONS` and its CUDA
+    extension has loaded (gsplat compiles it at first use; without the CUDA toolkit
+    it stays absent and the first render would fail with a raw ImportError)."""
     try:
         import gsplat  # noqa: PLC0415 (optional dependency, imported on use)
     except Exception as exc:  # ImportError, or a CUDA build failure at import
         raise InputError(f"{_INSTALL_HINT} (import gsplat failed: {exc})") from exc
+    version = getattr(gsplat, "__version__", "unknown")
+    (low, high), found = GSPLAT_VERSIONS, _release(version)
+    if not low <= found < high:
+        pin = f"gsplat>={'.'.join(map(str, low))},<{'.'.join(map(str, high))}"
+        raise InputError(f'backend="gsplat" is checked against {pin} (its alpha clamp and '
+                         f"culling are part of the comparison with the torch backend); gsplat "
+                         f"{version} is installed: pip install \"{pin}\"")
+    try:
+        extension = importlib.import_module("gsplat.cuda._backend")._C
+    except Exception as exc:  # the JIT build raised
+        raise InputError(f"gsplat {version} imports, but building its CUDA extension "
+                         f"failed ({exc}); see its build log, or install a prebuilt gsplat "
+                         f"wheel for this torch and CUDA") from exc
+    if extension is None:
+        raise InputError(f"gsplat {version} imports, but its CUDA extension is missing: "
+                         "gsplat compiles it at first use, which needs the CUDA toolkit "
+                         "(nvcc on PATH or CUDA_HOME, the CUDA version of torch "
+                         f"{torch.version.cuda}); install it, or a prebuilt gsplat wheel "
+                         "for this torch and CUDA")
     return gsplat
 
 
-def gsplat_available() -> bool:
-    """True when gsplat imports and CUDA is available (what the GPU tests need)."""
+def gsplat_problem() -> str | None:
+    """Why ``backend="gsplat"`` cannot run here (None when it can): gsplat missing, of
+    an unchecked version, without its compiled CUDA extension, or no CUDA device."""
     try:
         _import_gsplat()
-    except InputError:
-        return False
-    return torch.cuda.is_available()
+    except InputError as exc:
+        return str(exc)
+    if not torch.cuda.is_available():
+        return f"{_INSTALL_HINT} (torch {torch.__version__} sees no CUDA device)"
+    return None
+
+
+def gsplat_available() -> bool:
+    """True when gsplat (a checked version, its CUDA extension built) and a CUDA device
+    are there: what the GPU tests need."""
+    return gsplat_problem() is None
 
 
 def _require_cuda(means: torch.Tensor) -> None:

@@ -237,20 +237,99 @@ def _composite(features, u0, v0, nu, nv, row_lo, row_hi, width, alpha_min, alpha
         is_start[1:] = pix[1:] != pix[:-1]
         start_of = take(torch.nonzero(is_start).squeeze(1), torch.cumsum(is_start, 0) - 1)
 
-    # One gather; split (not per-row indexing) so the backward is a single cat.
-    *cols, values = torch.split(features.index_select(1, rank), [1, 1, 1, 1, 1, 1, 4])
-    alpha = pair_alpha(cols, pu_f, pv_f).squeeze(0).clamp(max=alpha_max).to(torch.float64)
-    log1m = torch.log1p(-alpha)
-    csum_excl = torch.cumsum(log1m, 0) - log1m
-    # Exclusive per-pixel log T: global prefix sum minus the prefix before the pixel.
-    weight = alpha * torch.exp(csum_excl - take(csum_excl, start_of))
-    # Colour and depth sums in the input dtype (a handful of terms per pixel); the
-    # transmittance above and the final alpha stay float64.
-    sums = torch.zeros((4, n_pix), dtype=fdt, device=device).index_add(
-        1, pix, values * weight.to(fdt))
-    log_t = torch.zeros(n_pix, dtype=torch.float64, device=device).index_add(0, pix, log1m)
-    alpha_pix = 0.0 - torch.expm1(log_t)  # 0 - x: no -0.0
-    return sums[:3].T, alpha_pix, sums[3], n_kept
+    sums, alpha_pix, max_weight = _Composite.apply(features, rank, pix, start_of, pu_f, pv_f,
+                                                   n_pix, alpha_max)
+    return sums[:3].T, alpha_pix, sums[3], n_kept, max_weight
+
+
+def _segment_totals(values, pix, n_pix):
+    """Per-pixel sums of the per-pair ``values`` (P,), gathered back per pair."""
+    return torch.zeros(n_pix, dtype=values.dtype, device=values.device).index_add(
+        0, pix, values).index_select(0, pix)
+
+
+class _Composite(torch.autograd.Function):
+    """Front-to-back compositing of the selected (Gaussian, pixel) pairs with an analytic
+    backward, so that autograd keeps no graph over the per-pair operations.
+
+    Forward, per pair ``p`` of pixel ``k`` (pairs sorted by pixel, front to back):
+    ``alpha_p = min(o exp(-q(d)), alpha_max)`` with the conic quadratic ``q``, the
+    exclusive transmittance ``T_p = prod_{r<p} (1 - alpha_r)``, the weight
+    ``w_p = alpha_p T_p``, ``sums_k = sum_p w_p values_p`` (RGB and z, input dtype) and
+    ``alpha_k = 1 - prod_p (1 - alpha_p)`` (float64).
+
+    Backward, with ``g_p = values_p . dL/dsums_k`` and ``S_p = sum_{r>p} g_r w_r``:
+    ``dL/dalpha_p = g_p T_p - S_p / (1 - alpha_p) + dL/dalpha_k T_k / (1 - alpha_p)``,
+    zero where the clamp is active, chained through ``o exp(-q)`` to the means, conic and
+    opacity, and ``dL/dvalues_p = w_p dL/dsums_k``; per-pair gradients are summed back
+    into ``features`` by the pair's Gaussian.
+    """
+
+    @staticmethod
+    def forward(ctx, features, rank, pix, start_of, pu, pv, n_pix, alpha_max):
+        fdt = features.dtype
+        cols = features.index_select(1, rank)
+        mx, my, ca, cb, cc, opacity = cols[:6]
+        values = cols[6:]
+        dx, dy = pu - mx, pv - my
+        gauss = torch.exp(-(0.5 * (ca * dx * dx + cc * dy * dy) + cb * dx * dy))
+        raw = opacity * gauss
+        alpha = raw.clamp(max=alpha_max).to(torch.float64)
+        log1m = torch.log1p(-alpha)
+        csum_excl = torch.cumsum(log1m, 0) - log1m
+        # Exclusive per-pixel log T: global prefix sum minus the prefix before the pixel.
+        trans = torch.exp(csum_excl - csum_excl.index_select(0, start_of))
+        weight = alpha * trans
+        # Colour and depth sums in the input dtype (a handful of terms per pixel); the
+        # transmittance and the final alpha stay float64.
+        sums = torch.zeros((4, n_pix), dtype=fdt, device=features.device).index_add(
+            1, pix, values * weight.to(fdt))
+        log_t = torch.zeros(n_pix, dtype=torch.float64, device=features.device).index_add(
+            0, pix, log1m)
+        alpha_pix = 0.0 - torch.expm1(log_t)  # 0 - x: no -0.0
+        max_weight = torch.zeros(features.shape[1], dtype=torch.float64,
+                                 device=features.device).scatter_reduce(0, rank, weight, "amax")
+        ctx.mark_non_differentiable(max_weight)
+        ctx.save_for_backward(rank, pix, start_of, dx, dy, cols, gauss, raw, alpha, trans,
+                              weight, log_t)
+        ctx.alpha_max, ctx.n_features = alpha_max, features.shape[1]
+        return sums, alpha_pix, max_weight
+
+    @staticmethod
+    def backward(ctx, grad_sums, grad_alpha_pix, grad_max_weight):
+        (rank, pix, start_of, dx, dy, cols, gauss, raw, alpha, trans, weight,
+         log_t) = ctx.saved_tensors
+        fdt = cols.dtype
+        n_pix = log_t.shape[0]
+        values = cols[6:]
+        g_pair = grad_sums.index_select(1, pix)                       # (4, P)
+        grad_values = g_pair * weight.to(fdt)
+        g = (values * g_pair).sum(0).to(torch.float64)               # dL/dw_p
+        gw = g * weight
+        # S_p: the g w of the pairs behind p in its pixel (segment total minus inclusive).
+        csum = torch.cumsum(gw, 0)
+        inclusive = csum - (csum - gw).index_select(0, start_of)
+        behind = _segment_totals(gw, pix, n_pix) - inclusive
+        one_minus = 1.0 - alpha
+        d_alpha = g * trans - behind / one_minus
+        if grad_alpha_pix is not None:
+            t_final = torch.exp(log_t).index_select(0, pix)
+            d_alpha = d_alpha + grad_alpha_pix.index_select(0, pix) * t_final / one_minus
+        d_raw = torch.where(raw <= ctx.alpha_max, d_alpha, torch.zeros_like(d_alpha)).to(fdt)
+        mx, my, ca, cb, cc, opacity = cols[:6]
+        d_power = -d_raw * raw
+        grad_cols = torch.empty_like(cols)
+        grad_cols[0] = -d_power * (ca * dx + cb * dy)
+        grad_cols[1] = -d_power * (cc * dy + cb * dx)
+        grad_cols[2] = d_power * 0.5 * dx * dx
+        grad_cols[3] = d_power * dx * dy
+        grad_cols[4] = d_power * 0.5 * dy * dy
+        grad_cols[5] = d_raw * gauss
+        grad_cols[6:] = grad_values
+        grad_features = torch.zeros((cols.shape[0], ctx.n_features), dtype=fdt,
+                                    device=cols.device).index_add(1, rank, grad_cols)
+        return grad_features, None, None, None, None, None, None, None
+
 
 
 def rasterize_torch(
@@ -308,6 +387,10 @@ def rasterize_torch(
     rgb, alpha, zsum = ((torch.cat([p[k] for p in parts]) if len(parts) > 1 else parts[0][k])
                         for k in range(3))
     n_pairs = sum(int(p[3]) for p in parts)
+    # Per visible Gaussian (depth order) the largest weight over the bands, then per input.
+    max_weight = torch.zeros(means.shape[0], dtype=torch.float64, device=device)
+    if len(order):
+        max_weight[order] = torch.stack([p[4] for p in parts]).amax(0).detach()
     bg = torch.as_tensor(background, dtype=out_dtype, device=device)
     alpha_out = alpha.to(out_dtype)
     image = rgb.to(out_dtype) + (1.0 - alpha_out)[:, None] * bg
@@ -319,4 +402,5 @@ def rasterize_torch(
         means2d=means2d,
         radii=radii,
         n_pairs=n_pairs,
+        max_weight=max_weight,
     )

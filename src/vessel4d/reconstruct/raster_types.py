@@ -119,6 +119,10 @@ class RenderOutput:
     n_pairs : int
         Gaussian-pixel pairs with alpha >= ``alpha_min``, counted before the stopping
         rule drops the ones behind an opaque pixel (the work done), for benchmarks.
+    max_weight : Tensor, shape (N,), float64, or None
+        Each Gaussian's largest compositing weight ``alpha T`` over the image's pixels
+        (0 where it reaches no pixel: culled, or hidden behind opaque ones); no
+        gradient. None from backends that do not report it (gsplat).
     """
 
     image: torch.Tensor
@@ -127,6 +131,7 @@ class RenderOutput:
     means2d: torch.Tensor
     radii: torch.Tensor
     n_pairs: int
+    max_weight: torch.Tensor | None = None
 
 
 @dataclass(frozen=True)

@@ -31,7 +31,6 @@ from collections.abc import Sequence
 
 import cv2
 import numpy as np
-from scipy.ndimage import map_coordinates
 from scipy.optimize import minimize
 
 from vessel4d.errors import InputError
@@ -54,18 +53,35 @@ def signed_distance_px(mask: np.ndarray) -> np.ndarray:
     return outside - inside
 
 
-def _projector(K, R, t):
-    K, R, t = (np.asarray(a, dtype=np.float64) for a in (K, R, t))
+class _ViewSampler:
+    """Projects points into every view at once and samples (V, H, W) fields there."""
 
-    def project(points):
-        cam = points @ R.T + t
-        return cam[:, :2] / cam[:, 2:3] @ K[:2, :2].T + K[:2, 2]
-    return project
+    def __init__(self, K, R, t):
+        self.R = np.asarray(R, dtype=np.float64)
+        self.t = np.asarray(t, dtype=np.float64)
+        K = np.asarray(K, dtype=np.float64)
+        self.focal = K[:, :2, :2]
+        self.centre = K[:, :2, 2]
 
-
-def _sample(field: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    # Bilinear, clamped at the border: a point leaving the image keeps the edge distance.
-    return map_coordinates(field, [uv[:, 1], uv[:, 0]], order=1, mode="nearest")
+    def sample(self, fields: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """Bilinear samples (V, M) of ``fields`` (V, H, W) at the projections of
+        ``points`` (M, 3), clamped at the border (a point leaving the image keeps the
+        edge distance), as ``map_coordinates(order=1, mode="nearest")`` per view."""
+        n_views, height, width = fields.shape
+        # matmul, not einsum: einsum's generic loop is ~15x slower here.
+        cam = points @ self.R.transpose(0, 2, 1) + self.t[:, None, :]
+        uv = (cam[..., :2] / cam[..., 2:3]) @ self.focal.transpose(0, 2, 1)
+        uv += self.centre[:, None, :]
+        u = np.clip(uv[..., 0], 0.0, width - 1.0)
+        v = np.clip(uv[..., 1], 0.0, height - 1.0)
+        u0 = np.minimum(np.floor(u), width - 2).astype(np.int64)
+        v0 = np.minimum(np.floor(v), height - 2).astype(np.int64)
+        fu, fv = u - u0, v - v0
+        flat = fields.reshape(-1)
+        base = (np.arange(n_views)[:, None] * height + v0) * width + u0
+        top = flat.take(base) * (1 - fu) + flat.take(base + 1) * fu
+        bottom = flat.take(base + width) * (1 - fu) + flat.take(base + width + 1) * fu
+        return top * (1 - fv) + bottom * fv
 
 
 def silhouette_translations(masks, K, R, t, points, *,
@@ -125,20 +141,19 @@ def silhouette_translations(masks, K, R, t, points, *,
     if empty:
         raise InputError(f"registration: frame 0 of views {empty} has an empty mask")
 
-    projectors = [_projector(K[v], R[v], t[v]) for v in range(n_views)]
-    reference = [_sample(signed_distance_px(masks[v, 0]), projectors[v](points))
-                 for v in range(n_views)]
+    sampler = _ViewSampler(K, R, t)
+    reference = sampler.sample(np.stack([signed_distance_px(masks[v, 0])
+                                         for v in range(n_views)]), points)
 
     def cost(T, fields, tau):
-        moved = points + T
-        return np.mean([np.mean(np.minimum((_sample(fields[v], projectors[v](moved))
-                                            - reference[v]) ** 2, tau * tau))
-                        for v in range(n_views)])
+        # The same mean over views of the per-view means: every view has M points.
+        return np.mean(np.minimum((sampler.sample(fields, points + T) - reference) ** 2,
+                                  tau * tau))
 
     translations = np.zeros((n_frames, 3))
     residual = np.zeros(n_frames)
     for f in range(1, n_frames):
-        fields = [signed_distance_px(masks[v, f]) for v in range(n_views)]
+        fields = np.stack([signed_distance_px(masks[v, f]) for v in range(n_views)])
         T = translations[f - 1] + (translations[f - 1] - translations[f - 2] if f >= 2 else 0.0)
         for tau in taus:
             T = minimize(cost, T, args=(fields, tau), method="Powell",

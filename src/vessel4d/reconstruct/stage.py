@@ -74,6 +74,51 @@ def load_training_views(views: Mapping[str, np.ndarray], *, image_px: int | None
     return TrainingViews(out_images, out_masks, cameras, times, [str(n) for n in views["view_names"]])
 
 
+
+def render_training_views(model, deformation, data, config, *, keep_renders=True):
+    """Render every training view at every training time, with each Gaussian's visibility.
+
+    Parameters
+    ----------
+    model : GaussianModel
+    deformation : DeformationField
+    data : TrainingViews
+    config : ReconstructionConfig
+    keep_renders : bool, keyword-only
+        False: return no images (only the visibility; they take V F H W 3 floats).
+
+    Returns
+    -------
+    renders : ndarray, shape (V, F, H, W, 3), or None
+        Images in [0, 1] from ``config.backend`` (None without ``keep_renders``).
+    visibility : ndarray, shape (N,), float64
+        Each Gaussian's largest compositing weight ``alpha T`` over every pixel of every
+        training view and time (0: no training pixel sees it). From the ``torch``
+        rasterizer, which reports it; a backend that does not (gsplat) is rendered a
+        second time with it.
+    """
+    import torch
+
+    from vessel4d.reconstruct.raster import rasterize
+    from vessel4d.reconstruct.train import render_frame
+
+    renders, visibility = [], torch.zeros(len(model.means), dtype=torch.float64)
+    for camera in data.cameras:
+        renders.append([])
+        for time in data.times:
+            out = render_frame(model, deformation, camera, float(time), config, static=False)
+            if keep_renders:
+                renders[-1].append(out.image.clamp(0, 1).cpu().numpy())
+            weight = out.max_weight
+            if weight is None:
+                means, log_scales, quats = deformation(model.means, model.log_scales,
+                                                       model.quats, float(time))
+                weight = rasterize(means, quats, torch.exp(log_scales), model.opacities(),
+                                   model.colors(), camera, backend="torch").max_weight
+            visibility = torch.maximum(visibility, weight.cpu())
+    return (np.asarray(renders) if keep_renders else None), visibility.numpy()
+
+
 def reconstruct_trial(views_path: PathLike, out: PathLike, *, preset: str = "cpu-demo",
                       overrides: Mapping[str, Any] | None = None, checkpoint_dir=None,
                       stale_checkpoint: str = "error", keep_checkpoint: bool = True,
@@ -120,7 +165,7 @@ def reconstruct_trial(views_path: PathLike, out: PathLike, *, preset: str = "cpu
     from vessel4d.reconstruct.init import visual_hull_points, random_volume_points, \
         view_frustum_bounds
     from vessel4d.reconstruct.registration import silhouette_translations
-    from vessel4d.reconstruct.train import CHECKPOINT_FILE, render_frame, train
+    from vessel4d.reconstruct.train import CHECKPOINT_FILE, train
 
     config = preset_config(preset, overrides)
     views = read_artifact(views_path, "views")
@@ -167,6 +212,11 @@ def reconstruct_trial(views_path: PathLike, out: PathLike, *, preset: str = "cpu
     model, deformation = result.model, result.deformation
     all_times = normalized_times(views["time_s"])
     with torch.no_grad():
+        renders, visibility = render_training_views(
+            model, deformation, data, config, keep_renders=psnr_csv is not None or preview is not None)
+        log.info("reconstruct: %d of %d Gaussians reach a compositing weight of 0.01 in some "
+                 "training pixel (visibility; the filter stage's min_visibility uses it)",
+                 int((visibility >= 0.01).sum()), len(visibility))
         positions, scales = [], []
         for time in all_times:
             means_t, log_scales_t, _ = deformation(model.means, model.log_scales, model.quats,
@@ -177,11 +227,7 @@ def reconstruct_trial(views_path: PathLike, out: PathLike, *, preset: str = "cpu
             scales.append(torch.exp(log_scales_t).clamp_min(1e-6).cpu().numpy())
         data_out = trajectories_data(np.stack(positions), model.colors().clamp(0, 1).cpu().numpy(),
                                      model.opacities().cpu().numpy(), np.stack(scales),
-                                     views["time_s"])
-        if psnr_csv is not None or preview is not None:
-            renders = np.stack([[render_frame(model, deformation, cam, float(time), config,
-                                              static=False).image.clamp(0, 1).cpu().numpy()
-                                 for time in data.times] for cam in data.cameras])
+                                     views["time_s"], visibility=visibility)
     write_artifact(out, "trajectories", data_out,
                    params={"preset": preset, "config": config.as_dict(),
                            "training_frames": frames.tolist(), **motion_params},

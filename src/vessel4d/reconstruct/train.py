@@ -301,7 +301,11 @@ def train(data: TrainingViews, config: ReconstructionConfig, *, init_points: np.
             strategy.load_state_dict(state["strategy"])
         generator.set_state(state["generator"])
         history = list(state["history"])
-        log.info("resumed from %s: %s stage, iteration %d", ckpt, STAGES[stage_index], iteration)
+        # A run killed after its last checkpoint but before its outputs were written
+        # resumes past the last stage: nothing is left to train.
+        log.info("resumed from %s: %s, iteration %d", ckpt,
+                 f"{STAGES[stage_index]} stage" if stage_index < len(STAGES) else "finished",
+                 iteration)
 
     totals = {"coarse": config.coarse_iterations, "fine": config.fine_iterations}
     done_before = sum(totals[s] for s in STAGES[:stage_index]) + iteration

@@ -102,6 +102,7 @@ properties:
       min_radius_mm: {type: number, minimum: 0}
       min_opacity: {type: number, minimum: 0, maximum: 1}
       min_rgb_std: {type: number, minimum: 0}
+      min_visibility: {type: number, minimum: 0, maximum: 1}
       per_frame_filter: {type: boolean}
     # defaults: the settings dataclass (vessel4d.settings.CONFIG_SECTIONS)
   cluster:

@@ -26,6 +26,7 @@ def cluster_trajectories(
     min_radius_mm: float = FilterSettings.min_radius_mm,
     min_opacity: float = FilterSettings.min_opacity,
     min_rgb_std: float = FilterSettings.min_rgb_std,
+    min_visibility: float = FilterSettings.min_visibility,
     per_frame_filter: bool = FilterSettings.per_frame_filter,
     n_color_groups: int = ClusterSettings.n_color_groups,
     eps_mm: float = ClusterSettings.eps_mm,
@@ -35,7 +36,8 @@ def cluster_trajectories(
     """Filter primitives and cluster them at t = 0 into a ``clusters`` artifact.
 
     Filters whose input is absent from the trajectories (opacity and scales of an
-    XYZRGB export) are skipped and the skip is logged and recorded. With
+    XYZRGB export; the visibility, which only vessel4d's own reconstruction records)
+    are skipped and the skip is logged and recorded; ``min_visibility`` 0 is off. With
     ``per_frame_filter`` and per-frame scales, a primitive failing the filter in a
     frame is treated as missing in that frame during tracking; membership is
     always decided at t = 0.
@@ -44,16 +46,20 @@ def cluster_trajectories(
     positions, colors = traj["positions"], traj["colors"]
     n_frames, n_points, _ = positions.shape
     scales, opacity = traj.get("scales"), traj.get("opacity")
-    skipped = [name for name, value in (("min_radius_mm", scales), ("min_opacity", opacity))
-               if value is None]
-    applied = [name for name in ("min_radius_mm", "min_opacity") if name not in skipped]
+    visibility = traj.get("visibility") if min_visibility > 0 else None
+    inputs = {"min_radius_mm": scales, "min_opacity": opacity}
+    if min_visibility > 0:
+        inputs["min_visibility"] = visibility
+    skipped = [name for name, value in inputs.items() if value is None]
+    applied = [name for name in inputs if name not in skipped]
     applied.append("min_rgb_std")
     if skipped:
         log.warning("%s holds no %s: filters %s skipped", trajectories,
                     " or ".join(n.removeprefix("min_").removesuffix("_mm") for n in skipped),
                     skipped)
     passed = filter_primitives(scales, opacity, colors, min_radius_mm=min_radius_mm,
-                                     min_opacity=min_opacity, min_rgb_std=min_rgb_std)
+                               min_opacity=min_opacity, min_rgb_std=min_rgb_std,
+                               visibility=visibility, min_visibility=min_visibility)
     valid = traj.get("valid")
     valid = np.ones((n_frames, n_points), bool) if valid is None else valid.astype(bool)
     if passed.ndim == 2:
@@ -66,7 +72,8 @@ def cluster_trajectories(
     if keep.sum() < 3:
         raise InputError(f"{trajectories}: only {int(keep.sum())} primitives pass the filters "
                          f"(min_radius_mm={min_radius_mm}, min_opacity={min_opacity}, "
-                         f"min_rgb_std={min_rgb_std}); nothing to cluster")
+                         f"min_rgb_std={min_rgb_std}, min_visibility={min_visibility}); "
+                         f"nothing to cluster")
     kept = np.flatnonzero(keep)
     groups, centers = kmeans_color_groups(colors[kept], n_color_groups=n_color_groups,
                                                 seed=seed)
@@ -88,7 +95,8 @@ def cluster_trajectories(
          "color_centers": centers, "cluster_sizes": np.bincount(labels[labels >= 0]),
          "valid": valid},
         params={"min_radius_mm": min_radius_mm, "min_opacity": min_opacity,
-                "min_rgb_std": min_rgb_std, "per_frame_filter": per_frame_filter,
+                "min_rgb_std": min_rgb_std, "min_visibility": min_visibility,
+                "per_frame_filter": per_frame_filter,
                 "n_color_groups": n_color_groups, "eps_mm": eps_mm,
                 "min_samples": min_samples, "seed": seed},
         inputs={"trajectories": trajectories},
