@@ -245,3 +245,45 @@ def test_run_time_counts_the_time_jobs_ran_not_the_idle_time_between_runs(tmp_pa
     line = run_time_line(tmp_path)
     assert line.startswith("4 min 10 s of wall time with at least one job running")
     assert line.rstrip().endswith("; 1 reconstructions of 1.7-1.7 min")
+
+
+def test_targets_table_takes_the_worst_condition_and_judges_the_seed_mean(tmp_path):
+    tables, validation = tmp_path / "tables", tmp_path / "validation"
+    tables.mkdir()
+    validation.mkdir()
+    rows = []
+    for condition, precision, cd, disp in (("Bulk", 0.99, 1.2, 0.01), ("1 mm", 0.985, 1.45, 0.04),
+                                            ("3 mm", 0.97, 1.40, 0.06)):
+        for statistic, mean in (("precision", precision), ("cd_mm", cd),
+                                ("displacement_error_mm_abs", disp)):
+            rows.append(dict(source="4dgs", table="Table 1", condition=condition,
+                             statistic=statistic, seeds=3, mean=mean, sd=0.001, min=mean,
+                             max=mean))
+    for metric, slope, r2 in (("Displacement (mm)", 1.01, 0.996), ("Stress (MPa)", 1.2, 0.9)):
+        for statistic, mean in (("slope", slope), ("r2", r2)):
+            rows.append(dict(source="4dgs", table="Table S3", condition=f"{metric}, w/ SCF",
+                             statistic=statistic, seeds=3, mean=mean, sd=0.01, min=mean,
+                             max=mean))
+    pd.DataFrame(rows).to_csv(tables / "seed_spread.csv", index=False)
+    for seed, (median, p90) in enumerate(((0.001, 0.008), (0.002, 0.012), (0.003, 0.01))):
+        pd.DataFrame([dict(trial=f"synth_bulk_seed{seed}", condition="bulk", source="4dgs",
+                           variant="scf", precision_1mm=0.99, edge_stress_median_mpa=median,
+                           edge_stress_p90_mpa=p90)]).to_csv(validation / f"b{seed}.csv",
+                                                             index=False)
+    text = docs.targets_table(tmp_path)
+    # Worst precision is the 3 mm pull's (not met); the bulk's CD is not a pull's.
+    assert "| 0.970 ± 0.001 (3 mm) | **no** |" in text
+    assert "| <= 1.5 | 1.450 ± 0.001 (1 mm) | yes |" in text
+    assert "| <= 0.05 | 0.060 ± 0.001 (3 mm) | **no** |" in text
+    assert "| 1 ± 0.02 / >= 0.995 | 1.010 ± 0.010 / 0.996 ± 0.010 | yes |" in text
+    assert "| 1.068 / 0.969 | 1 ± 0.05 / >= 0.98 | 1.200 ± 0.010 / 0.900 ± 0.010 | **no** |" in text
+    # Bulk: mean of the seeds 0.002 / 0.010, SD 0.001 / 0.002; both just met.
+    assert "| 0.0020 ± 0.0010 / 0.0100 ± 0.0020 (3 seeds) | yes |" in text
+    # No reconstruct logs: no time row.
+    assert "reconstruct time" not in text and text.count("\n") == 8
+    bench = pd.DataFrame([dict(trial="synth_bench_terminus", condition="bench-terminus",
+                               source="4dgs", variant="scf", precision_1mm=0.94)])
+    bench.to_csv(validation / "bench.csv", index=False)
+    assert docs.bench_precision_line(tmp_path) == (
+        "- Precision at 1 mm of the benchtop-like trials (one seed; target >= 0.95, **not met**): "
+        "`synth_bench_terminus` 0.940.\n")

@@ -135,3 +135,28 @@ def test_global_translation_is_piecewise_linear_and_saved():
         field.set_global_translation([0.0, 0.0], np.zeros((2, 3)))
     with pytest.raises(InputError, match=r"\(K, 3\)"):
         field.set_global_translation([0.0, 1.0], np.zeros((3, 3)))
+
+
+def test_view_sampler_matches_scipy_bilinear_per_view():
+    from scipy.ndimage import map_coordinates
+
+    from vessel4d.reconstruct.registration import _ViewSampler
+
+    rng = np.random.default_rng(3)
+    n_views, height, width = 3, 17, 23
+    fields = rng.normal(size=(n_views, height, width))
+    K = np.array([[[30.0, 0, 11], [0, 32.0, 8], [0, 0, 1]]] * n_views)
+    K[1, 0, 0] = 45.0
+    R = np.stack([np.eye(3)] * n_views)
+    R[2] = [[0, 0, 1], [0, 1, 0], [-1, 0, 0]]
+    t = np.array([[0.0, 0, 10], [0.5, -0.2, 12], [0.0, 0, 10]])
+    # Points that land inside, on and beyond the borders of every view.
+    points = rng.uniform(-4, 4, size=(200, 3))
+    got = _ViewSampler(K, R, t).sample(fields, points)
+    for v in range(n_views):
+        cam = points @ R[v].T + t[v]
+        uv = cam[:, :2] / cam[:, 2:3] @ K[v, :2, :2].T + K[v, :2, 2]
+        expected = map_coordinates(fields[v], [uv[:, 1], uv[:, 0]], order=1, mode="nearest")
+        np.testing.assert_allclose(got[v], expected, atol=1e-12)
+        outside = (uv[:, 0] < 0) | (uv[:, 0] > width - 1) | (uv[:, 1] < 0) | (uv[:, 1] > height - 1)
+        assert outside.any() and (~outside).any()

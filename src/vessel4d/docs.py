@@ -391,6 +391,83 @@ def stretch_noise_table(results: Path) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _target_row(measure, paper_text, target_text, ours_text, met) -> str:
+    return f"| {measure} | {paper_text} | {target_text} | {ours_text} | {'yes' if met else '**no**'} |"
+
+
+def _worst(t1, conditions, statistic, *, largest: bool):
+    """(condition, mean, sd) of the condition whose seed mean is worst."""
+    means = {c: t1.loc[(c, statistic), "mean"] for c in conditions if (c, statistic) in t1.index}
+    worst = (max if largest else min)(means, key=means.get)
+    return worst, means[worst], t1.loc[(worst, statistic), "sd"]
+
+
+def targets_table(results: Path) -> str:
+    """Issue 18's reconstruction targets against the seed sweep: the paper, the target,
+    ours (seed mean ± sample SD; for a range of conditions the worst one) and whether the
+    mean meets it."""
+    table = pd.read_csv(results / "tables" / "seed_spread.csv")
+    table = table[table["source"] == "4dgs"].set_index(["condition", "statistic"])
+    t1, s3 = table[table["table"] == "Table 1"], table[table["table"] == "Table S3"]
+    conditions = list(dict.fromkeys(t1.index.get_level_values("condition")))
+    pulls = [c for c in conditions if c != "Bulk"]
+    head = ["| measure | paper | target | ours: seed mean ± SD | met |", "|---|---|---|---|---|"]
+    lines = []
+    name, mean, sd = _worst(t1, conditions, "precision", largest=False)
+    lines.append(_target_row("precision at 1 mm, bulk and every pull (worst condition)",
+                             "0.964-0.972", ">= 0.98", f"{mean:.3f} ± {sd:.3f} ({name})",
+                             mean >= 0.98))
+    name, mean, sd = _worst(t1, pulls, "cd_mm", largest=True)
+    lines.append(_target_row("symmetric CD (mm), pulls (worst)", "1.714-1.815", "<= 1.5",
+                             f"{mean:.3f} ± {sd:.3f} ({name})", mean <= 1.5))
+    name, mean, sd = _worst(t1, pulls, "displacement_error_mm_abs", largest=True)
+    lines.append(_target_row("mean absolute ROI displacement error (mm), pulls (worst)",
+                             "0.047-0.190", "<= 0.05", f"{mean:.3f} ± {sd:.3f} ({name})",
+                             mean <= 0.05))
+    for metric, slope_tol, r2_min, label in (("Displacement (mm)", 0.02, 0.995, "displacement"),
+                                              ("Stress (MPa)", 0.05, 0.98, "stress")):
+        key = f"{metric}, w/ SCF"
+        ref = paper.TABLE_S3[(metric, "w/ SCF")]
+        slope, r2 = s3.loc[(key, "slope")], s3.loc[(key, "r2")]
+        lines.append(_target_row(
+            f"{label} agreement slope / R^2 (w/ SCF)", f"{ref[0]:.3f} / {ref[2]:.3f}",
+            f"1 ± {slope_tol} / >= {r2_min}",
+            f"{slope['mean']:.3f} ± {slope['sd']:.3f} / {r2['mean']:.3f} ± {r2['sd']:.3f}",
+            abs(slope["mean"] - 1) <= slope_tol and r2["mean"] >= r2_min))
+    rows = _validation_rows(results)
+    bulk = rows[(rows["condition"] == "bulk") & (rows["source"] == "4dgs")]
+    if not bulk.empty:
+        median, p90 = bulk["edge_stress_median_mpa"], bulk["edge_stress_p90_mpa"]
+        lines.append(_target_row(
+            "bulk control edge \\|sigma_e\\| median / p90 (MPa), last frame", "~0 / 0.028",
+            "<= 0.002 / <= 0.01",
+            f"{median.mean():.4f} ± {median.std(ddof=1):.4f} / {p90.mean():.4f} ± "
+            f"{p90.std(ddof=1):.4f} ({len(bulk)} seeds)",
+            median.mean() <= 0.002 and p90.mean() <= 0.01))
+    seconds = [stage_log(results, trial, "reconstruct")["seconds"] for trial in rows.index]
+    seconds = [x for x in seconds if np.isfinite(x)]
+    if seconds:
+        lines.append(_target_row("reconstruct time per trial (s, slowest of the run, one core "
+                                 "each; parallel jobs share the machine)",
+                                 "~1200 (RTX 4070 Ti, paper preset)", "<= 240",
+                                 f"{max(seconds):.0f} (median {np.median(seconds):.0f}, "
+                                 f"{len(seconds)} trials)", max(seconds) <= 240))
+    return "\n".join(head + lines) + "\n"
+
+
+def bench_precision_line(results: Path) -> str:
+    """Precision at 1 mm of the benchtop-like trials of a study (issue 18: >= 0.95)."""
+    rows = _validation_rows(results)
+    bench = rows[rows["condition"].astype(str).str.startswith("bench")
+                 & (rows["source"] == "4dgs")]
+    if bench.empty:
+        return ""
+    parts = [f"`{trial}` {row['precision_1mm']:.3f}" for trial, row in bench.iterrows()]
+    met = "met" if (bench["precision_1mm"] >= 0.95).all() else "**not met**"
+    return (f"- Precision at 1 mm of the benchtop-like trials (one seed; target >= 0.95, "
+            f"{met}): " + ", ".join(parts) + ".\n")
+
+
 # ----------------------------------------------------------------------------- blocks
 
 BLOCKS: tuple[Block, ...] = (
@@ -422,6 +499,9 @@ BLOCKS: tuple[Block, ...] = (
           lambda r: seed_spread_table(r, with_paper=True)),
     Block("stretch-noise", "results/seeds", PIPELINE_SCRIPTS + ("stretch_noise",),
           stretch_noise_table),
+    Block("reconstruction-targets", "results/seeds", PIPELINE_SCRIPTS + ("seed_spread",),
+          targets_table),
+    Block("bench-precision", "results", PIPELINE_SCRIPTS, bench_precision_line),
 )
 BLOCKS_BY_NAME = {block.name: block for block in BLOCKS}
 # Generated figures copied into docs/images (results-relative source, docs target).
