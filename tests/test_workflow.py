@@ -428,7 +428,7 @@ def test_ply_folder_and_trajectories_sources_agree_with_npy(workflow_dir, tube_n
     """The same primitives as 4DGS PLY frames (in metres) and as our own artifact."""
     from test_importers import write_ply
 
-    from vessel4d.io import write_artifact
+    from vessel4d.io import read_artifact, write_artifact
     from vessel4d.io.importers import import_npy_xyzrgb
 
     array = np.load(tube_npy)
@@ -457,8 +457,10 @@ def test_ply_folder_and_trajectories_sources_agree_with_npy(workflow_dir, tube_n
         for column in ("max_median_displacement_mm", "max_median_stress_mpa"):
             np.testing.assert_allclose(summaries[name][column], summaries["npy"][column],
                                        rtol=1e-4, atol=1e-6, err_msg=f"{name} {column}")
-    cluster_log = (workflow_dir / "results" / "logs" / "ply" / "cluster.log").read_text()
-    assert "skipped" not in cluster_log  # PLY carries opacity and scales
+    # PLY carries opacity and scales; only our own reconstruction records the visibility.
+    clusters = read_artifact(workflow_dir / "results" / "trials" / "ply" / "clusters.h5", "clusters")
+    assert clusters.attrs["filters_applied"] == '["min_radius_mm","min_opacity","min_rgb_std"]'
+    assert clusters.attrs["filters_skipped"] == '["min_visibility"]'
 
 
 def test_an_implausible_rig_stops_the_workflow_unless_the_session_accepts_it(workflow_dir):
