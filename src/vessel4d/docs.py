@@ -413,17 +413,21 @@ def targets_table(results: Path) -> str:
     pulls = [c for c in conditions if c != "Bulk"]
     head = ["| measure | paper | target | ours: seed mean ± SD | met |", "|---|---|---|---|---|"]
     lines = []
-    name, mean, sd = _worst(t1, conditions, "precision", largest=False)
-    lines.append(_target_row("precision at 1 mm, bulk and every pull (worst condition)",
-                             "0.964-0.972", ">= 0.98", f"{mean:.3f} ± {sd:.3f} ({name})",
-                             mean >= 0.98))
-    name, mean, sd = _worst(t1, pulls, "cd_mm", largest=True)
-    lines.append(_target_row("symmetric CD (mm), pulls (worst)", "1.714-1.815", "<= 1.5",
-                             f"{mean:.3f} ± {sd:.3f} ({name})", mean <= 1.5))
-    name, mean, sd = _worst(t1, pulls, "displacement_error_mm_abs", largest=True)
-    lines.append(_target_row("mean absolute ROI displacement error (mm), pulls (worst)",
-                             "0.047-0.190", "<= 0.05", f"{mean:.3f} ± {sd:.3f} ({name})",
-                             mean <= 0.05))
+    paper_pulls = [row for condition, row in paper.TABLE_1.items() if condition != "Bulk"]
+    # (statistic, measure, conditions, larger is worse, bound)
+    for statistic, measure, among, largest, bound in (
+            ("precision", "precision at 1 mm, bulk and every pull (worst condition)",
+             conditions, False, 0.98),
+            ("cd_mm", "symmetric CD (mm), pulls (worst)", pulls, True, 1.5),
+            ("displacement_error_mm_abs",
+             "mean absolute ROI displacement error (mm), pulls (worst)", pulls, True, 0.05)):
+        # The paper's range over its pulls (its bulk precision, 0.919, is not a target's).
+        column = [row[paper.TABLE_1_COLUMNS.index(statistic)] for row in paper_pulls]
+        name, mean, sd = _worst(t1, among, statistic, largest=largest)
+        lines.append(_target_row(measure, f"{min(column):.3f}-{max(column):.3f}",
+                                 f"{'<=' if largest else '>='} {bound}",
+                                 f"{mean:.3f} ± {sd:.3f} ({name})",
+                                 mean <= bound if largest else mean >= bound))
     for metric, slope_tol, r2_min, label in (("Displacement (mm)", 0.02, 0.995, "displacement"),
                                               ("Stress (MPa)", 0.05, 0.98, "stress")):
         key = f"{metric}, w/ SCF"
