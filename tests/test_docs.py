@@ -264,6 +264,10 @@ def test_targets_table_takes_the_worst_condition_and_judges_the_seed_mean(tmp_pa
             rows.append(dict(source="4dgs", table="Table S3", condition=f"{metric}, w/ SCF",
                              statistic=statistic, seeds=3, mean=mean, sd=0.01, min=mean,
                              max=mean))
+            rows.append(dict(source="4dgs", table="Table S3",
+                             condition=f"{metric}, w/ SCF, GT on the graph",
+                             statistic=statistic, seeds=3, mean=mean - 0.1, sd=0.02,
+                             min=mean, max=mean))
     pd.DataFrame(rows).to_csv(tables / "seed_spread.csv", index=False)
     for seed, (median, p90) in enumerate(((0.001, 0.008), (0.002, 0.012), (0.003, 0.01))):
         pd.DataFrame([dict(trial=f"synth_bulk_seed{seed}", condition="bulk", source="4dgs",
@@ -280,10 +284,20 @@ def test_targets_table_takes_the_worst_condition_and_judges_the_seed_mean(tmp_pa
     # Bulk: mean of the seeds 0.002 / 0.010, SD 0.001 / 0.002; both just met.
     assert "| 0.0020 ± 0.0010 / 0.0100 ± 0.0020 (3 seeds) | yes |" in text
     # No reconstruct logs: no time row.
-    assert "reconstruct time" not in text and text.count("\n") == 8
+    assert "reconstruct time" not in text and text.count("\n") == 10
+    # The same-graph diagnostic, after the table, from the "GT on the graph" rows.
+    assert text.endswith("w/ SCF: displacement slope 0.910 ± 0.020, R^2 0.896 ± 0.020; "
+                         "stress slope 1.100 ± 0.020, R^2 0.800 ± 0.020.\n")
     bench = pd.DataFrame([dict(trial="synth_bench_terminus", condition="bench-terminus",
-                               source="4dgs", variant="scf", precision_1mm=0.94)])
+                               source="4dgs", variant="scf", precision_1mm=0.94,
+                               gap_max_mm=3.21),
+                          dict(trial="synth_bench_cervical", condition="bench-cervical",
+                               source="4dgs", variant="scf", precision_1mm=0.96,
+                               gap_max_mm=2.5)])
     bench.to_csv(validation / "bench.csv", index=False)
     assert docs.bench_precision_line(tmp_path) == (
         "- Precision at 1 mm of the benchtop-like trials (one seed; target >= 0.95, **not met**): "
-        "`synth_bench_terminus` 0.940.\n")
+        "`synth_bench_terminus` 0.940, `synth_bench_cervical` 0.960.\n"
+        "- No lost segment (the largest distance from the ground-truth surface to a tracked "
+        "vertex at the last frame, below 3 mm, the paper's largest tolerance: **not met**): "
+        "`synth_bench_terminus` 3.21 mm, `synth_bench_cervical` 2.50 mm.\n")

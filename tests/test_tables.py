@@ -17,7 +17,7 @@ def _trial_rows():
                "magnitude_mm": magnitude, "source": "oracle", "variant": "scf", "n_frames": 12,
                "cd_p2g_mm": 0.1, "cd_g2p_mm": 0.6, "cd_mm": 0.7, "cd_norm": 7.0,
                "cd_norm_recon": 2.0, "gt_spacing_mm": 0.1, "recon_spacing_mm": 0.35,
-               "delta_cd_mm": 0.01, "delta_cd_rel": 0.5, "displacement_error_mm_signed": 0.01,
+               "gap_max_mm": 1.2, "delta_cd_mm": 0.01, "delta_cd_rel": 0.5, "displacement_error_mm_signed": 0.01,
                "displacement_error_mm_abs": 0.02, "displacement_error_pct_signed": 1.0,
                "displacement_error_pct_abs": 2.0, "stress_bias_mpa_signed": -0.01,
                "stress_bias_mpa_abs": 0.01}
@@ -95,6 +95,26 @@ def test_scf_ablation_matches_scipy_and_hand_bland_altman():
     assert raw_stress["ba_bias"] == pytest.approx(d.mean())
     assert raw_stress["upper_loa"] == pytest.approx(d.mean() + 1.96 * d.std(ddof=0))
     assert raw_stress["n_pairs"] == 6
+
+
+def test_scf_ablation_against_the_ground_truth_on_the_graph():
+    """Rows with the graph's own ground truth get four more agreement rows, each fitted
+    against that column; rows where it is missing (NaN) get none."""
+    rows = _roi_rows()
+    rows["graph_gt_displacement_mm"] = rows["gt_displacement_mm"] * 0.9
+    rows["graph_gt_stress_mpa"] = rows["gt_stress_mpa"] * 2.0
+    s3 = tables.scf_ablation(rows, ddof=0)
+    assert list(s3["condition"]) == (["w/ SCF", "w/o SCF"] * 2
+                                     + ["w/ SCF, GT on the graph", "w/o SCF, GT on the graph"] * 2)
+    row = s3[(s3.metric == "Stress (MPa)") & (s3.condition == "w/ SCF, GT on the graph")].iloc[0]
+    # scf = 1.1 gt = 0.55 graph_gt: slope 0.55 exactly, R^2 1.
+    assert row["slope"] == pytest.approx(0.55) and row["r2"] == pytest.approx(1.0)
+    ref, meas = rows["graph_gt_displacement_mm"].to_numpy(), rows["raw_displacement_mm"].to_numpy()
+    row = s3[(s3.metric == "Displacement (mm)") & (s3.condition == "w/o SCF, GT on the graph")].iloc[0]
+    assert row["slope"] == pytest.approx(stats.linregress(ref, meas).slope)
+    assert row["ba_bias"] == pytest.approx((meas - ref).mean())
+    rows.loc[0, "graph_gt_stress_mpa"] = np.nan
+    assert list(tables.scf_ablation(rows)["condition"]) == ["w/ SCF", "w/o SCF"] * 2
 
 
 def test_booktabs_latex():

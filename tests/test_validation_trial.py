@@ -65,6 +65,38 @@ def test_gt_roi_max_medians_rigid_motion_has_zero_stress():
     assert disp[0] == pytest.approx(2.0) and abs(stress[0]) < 1e-12
 
 
+def test_gt_on_graph_takes_the_metrics_on_the_graphs_own_edges_and_members():
+    """A uniform stretch of 10 % along x of five graph vertices: every edge's stretch is
+    |A e| / |e| by hand, and the ROI values are medians over the graph's own members."""
+    from vessel4d import metrics
+
+    rest = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0], [2, 2, 0.3]])
+    frames = np.stack([rest * [s, 1.0, 1.0] for s in np.linspace(1.0, 1.1, 5)])
+    edges = np.array([[0, 1], [0, 2], [1, 3], [2, 3], [0, 3], [3, 4]])
+    membership = np.array([[True, True, True, True, False], [True, True, True, True, True]])
+    disp, stress = vt.gt_on_graph_roi_max_medians(frames, edges, membership)
+    e = rest[edges[:, 1]] - rest[edges[:, 0]]
+    stretch = np.linalg.norm(e * [1.1, 1.0, 1.0], axis=1) / np.linalg.norm(e, axis=1)
+    sigma = np.abs(metrics.neo_hookean_stress(stretch))
+    assert stress[0] == pytest.approx(np.median(sigma[:5]))
+    assert stress[1] == pytest.approx(np.median(sigma))
+    assert disp[0] == pytest.approx(np.median(0.1 * rest[:4, 0]))
+    assert disp[1] == pytest.approx(np.median(0.1 * rest[:, 0]))
+    # A rigid translation leaves every edge of the graph unloaded.
+    shifted = np.stack([rest + [0.0, 0.5 * f, 0.0] for f in range(4)])
+    disp, stress = vt.gt_on_graph_roi_max_medians(shifted, edges, membership)
+    assert disp == pytest.approx([1.5, 1.5]) and np.abs(stress).max() < 1e-12
+
+
+def test_geometric_metrics_largest_gap_is_the_brute_force_directed_hausdorff():
+    rng = np.random.default_rng(3)
+    gt = rng.uniform(0, 10, (2, 400, 3))
+    pred = gt[:, :100] + rng.normal(0, 0.1, (2, 100, 3))
+    out = vt.geometric_metrics(pred, gt)
+    brute = np.linalg.norm(gt[-1][:, None] - pred[-1][None], axis=2).min(axis=1).max()
+    assert out["gap_max_mm"] == pytest.approx(brute, rel=1e-12)
+
+
 @pytest.fixture(scope="module")
 def oracle_run(tmp_path_factory):
     root = tmp_path_factory.mktemp("oracle")
@@ -80,6 +112,22 @@ def oracle_run(tmp_path_factory):
                           root / "synth" / "rois.yaml", root / "v.csv", root / "v_rois.csv",
                           trial="t", source="oracle")
     return root
+
+
+def test_true_trajectories_are_the_conditions_field_where_it_reproduces_the_gt(oracle_run):
+    from vessel4d.synthetic.deform import deform_points, make_deformation
+
+    gt = read_artifact(oracle_run / "synth" / "gt.h5", "synthetic-gt")
+    surface = gt["surface/points"]
+    inside = surface[0, :50] + [0.0, 0.0, -0.5]          # points off the surface
+    moved = vt.true_trajectories(inside, gt.attrs["condition"], gt.attrs["magnitude_mm"],
+                                 surface)
+    expected = deform_points(make_deformation("pull", 3.0), inside, len(surface))
+    np.testing.assert_array_equal(moved, expected)
+    assert moved.shape == (len(surface), 50, 3) and np.abs(moved[-1] - moved[0]).max() > 1
+    # Another magnitude, or a condition the synthesiser does not know, reproduces nothing.
+    assert vt.true_trajectories(inside, "pull", 2.0, surface) is None
+    assert vt.true_trajectories(inside, "clinical", 3.0, surface) is None
 
 
 def test_oracle_source_follows_the_ground_truth(oracle_run):
@@ -104,6 +152,11 @@ def test_oracle_validation_shows_the_analysis_adds_little_error(oracle_run):
     assert row["displacement_error_mm_abs"] < 0.05
     np.testing.assert_allclose(rois["scf_displacement_mm"], rois["gt_displacement_mm"], atol=0.1)
     assert list(rois["roi"]) == ["R1", "R2", "R3", "R4", "R5"]
+    # Against the true motion of its own graph the oracle's tracks are the truth up to the
+    # noise (0.02 mm per primitive, ~0.005 mm per cluster of ~17).
+    np.testing.assert_allclose(rois["raw_displacement_mm"], rois["graph_gt_displacement_mm"],
+                               atol=0.02)
+    np.testing.assert_allclose(rois["raw_stress_mpa"], rois["graph_gt_stress_mpa"], atol=0.005)
 
 
 def test_validation_row_reports_the_last_frame_edge_stress(oracle_run):

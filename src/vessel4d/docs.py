@@ -35,6 +35,7 @@ import numpy as np
 import pandas as pd
 
 from vessel4d.errors import InputError
+from vessel4d import tables
 from vessel4d.validation import paper
 
 _BEGIN = "<!-- generated: {name} -->"
@@ -440,6 +441,13 @@ def targets_table(results: Path) -> str:
             abs(slope["mean"] - 1) <= slope_tol and r2["mean"] >= r2_min))
     rows = _validation_rows(results)
     bulk = rows[(rows["condition"] == "bulk") & (rows["source"] == "4dgs")]
+    diagnostic = []
+    for metric in ("Displacement (mm)", "Stress (MPa)"):
+        key = (f"{metric}, w/ SCF{tables.AGREEMENT_REFERENCES['graph_gt']}", "slope")
+        if key in s3.index:
+            slope, r2 = s3.loc[key], s3.loc[(key[0], "r2")]
+            diagnostic.append(f"{metric.split(' ')[0].lower()} slope {slope['mean']:.3f} ± "
+                              f"{slope['sd']:.3f}, R^2 {r2['mean']:.3f} ± {r2['sd']:.3f}")
     if not bulk.empty:
         median, p90 = bulk["edge_stress_median_mpa"], bulk["edge_stress_p90_mpa"]
         lines.append(_target_row(
@@ -456,7 +464,19 @@ def targets_table(results: Path) -> str:
                                  "~1200 (RTX 4070 Ti, paper preset)", "<= 240",
                                  f"{max(seconds):.0f} (median {np.median(seconds):.0f}, "
                                  f"{len(seconds)} trials)", max(seconds) <= 240))
-    return "\n".join(head + lines) + "\n"
+    text = "\n".join(head + lines) + "\n"
+    if diagnostic:
+        text += ("\nAgainst the ground truth on the reconstruction's own graph (its vertices "
+                 "moved by the phantom's known deformation, the proxy on its own edges; not "
+                 "the paper's definition, a diagnostic of the reconstruction alone), w/ SCF: "
+                 + "; ".join(diagnostic) + ".\n")
+    return text
+
+
+#: A ground-truth point this far (mm) from every tracked vertex marks a lost vessel
+#: segment: about the diameter of the phantom's vessels, so a patch without vertices
+#: across the whole cross-section (Table S1's ``gap_max_mm``).
+LOST_SEGMENT_MM = 3.0
 
 
 def bench_precision_line(results: Path) -> str:
@@ -468,8 +488,13 @@ def bench_precision_line(results: Path) -> str:
         return ""
     parts = [f"`{trial}` {row['precision_1mm']:.3f}" for trial, row in bench.iterrows()]
     met = "met" if (bench["precision_1mm"] >= 0.95).all() else "**not met**"
+    gaps = [f"`{trial}` {row['gap_max_mm']:.2f} mm" for trial, row in bench.iterrows()]
+    whole = "met" if (bench["gap_max_mm"] < LOST_SEGMENT_MM).all() else "**not met**"
     return (f"- Precision at 1 mm of the benchtop-like trials (one seed; target >= 0.95, "
-            f"{met}): " + ", ".join(parts) + ".\n")
+            f"{met}): " + ", ".join(parts) + ".\n"
+            f"- No lost segment (the largest distance from the ground-truth surface to a "
+            f"tracked vertex at the last frame, below {LOST_SEGMENT_MM:g} mm, the paper's "
+            f"largest tolerance: {whole}): " + ", ".join(gaps) + ".\n")
 
 
 # ----------------------------------------------------------------------------- blocks

@@ -12,7 +12,8 @@ Inputs are the per-trial tables written by :func:`vessel4d.stages.validate_trial
 - Table S2 (:func:`regional_summary`): GT vs ours max-median displacement and stress
   per ROI and pull magnitude.
 - Table S3 (:func:`scf_ablation`): agreement (OLS slope, intercept, R^2; Bland-Altman
-  bias and limits) with and without spatial coherence filtering.
+  bias and limits) with and without spatial coherence filtering, against the paper's
+  ground truth and against the ground truth on the reconstruction's own graph.
 """
 
 from __future__ import annotations
@@ -38,7 +39,11 @@ COLUMN_DEFINITIONS: dict[str, str] = {
     "source": "what was analysed: reconstruction (the 4DGS trajectories) or oracle (the "
               "true surface points with noise, a diagnostic of the analysis alone)",
     "trial": "trial name (trial sheet)",
-    "condition": "deformation: Bulk = rigid translation; n mm = nominal pull",
+    "condition": "Tables 1, S1: deformation (Bulk = rigid translation; n mm = nominal "
+                 "pull); Table S3: the tracks (with or without SCF) and the ground truth "
+                 "they are compared with (the paper's, on its mesh's edges, or 'GT on the "
+                 "graph': the true motion of the reconstruction's own vertices, on its own "
+                 "edges)",
     "n_frames": "frames of the trial; the temporal terms (delta_cd_mm, delta_cd_rel) are "
                 "means over frame-to-frame steps and depend on the step size, so compare "
                 "them at equal frame counts (the paper: about 111 per view, ~1000 frames "
@@ -61,6 +66,9 @@ COLUMN_DEFINITIONS: dict[str, str] = {
                      "at frame 0 (mm)",
     "recon_spacing_mm": "median nearest-neighbour spacing of the reconstructed points at "
                         "frame 0 (mm)",
+    "gap_max_mm": "largest distance from a ground-truth point to the nearest reconstructed "
+                  "point at the last frame (mm; directed Hausdorff distance): 3 mm or more "
+                  "means a patch of the vessel, a lost segment, without tracked vertices",
     "delta_cd_mm": "mean over frames t of |CD(P_t, P_t+1) - CD(G_t, G_t+1)|: temporal "
                    "Chamfer disagreement (mm)",
     "delta_cd_rel": "delta_cd_mm divided by the median ground-truth frame-to-frame CD "
@@ -159,7 +167,7 @@ def synthetic_validation_supp(rows: pd.DataFrame, *, taus_mm=TAUS_MM) -> pd.Data
                 "n_frames": row["n_frames"], "cd_p2g_mm": row["cd_p2g_mm"], "cd_g2p_mm": row["cd_g2p_mm"],
                 "cd_mm": row["cd_mm"], "cd_norm": row["cd_norm"],
                 "cd_norm_recon": row["cd_norm_recon"], "gt_spacing_mm": row["gt_spacing_mm"],
-                "recon_spacing_mm": row["recon_spacing_mm"],
+                "recon_spacing_mm": row["recon_spacing_mm"], "gap_max_mm": row["gap_max_mm"],
                 "delta_cd_mm": row["delta_cd_mm"], "delta_cd_rel": row["delta_cd_rel"],
                 "tau_mm": tau, "precision": row[f"precision_{tau:g}mm"],
                 "recall": row[f"recall_{tau:g}mm"], "fscore": row[f"fscore_{tau:g}mm"],
@@ -190,31 +198,55 @@ def regional_summary(roi_rows: pd.DataFrame, *, variant: str = "scf") -> pd.Data
     return pd.DataFrame(out)
 
 
-def agreement_pairs(roi_rows: pd.DataFrame, *, variant: str, quantity: str):
-    """(reference, measured, labels) over every ROI x pull of the pull trials."""
+def agreement_pairs(roi_rows: pd.DataFrame, *, variant: str, quantity: str,
+                    reference: str = "gt"):
+    """(reference, measured, labels) over every ROI x pull of the pull trials.
+
+    ``reference`` is ``"gt"`` (the ground truth on its mesh's edges, the paper's) or
+    ``"graph_gt"`` (the ground truth carried by the reconstruction's own graph).
+    """
     pulls = _pulls(roi_rows).sort_values(["magnitude_mm", "roi"], kind="stable")
     column = {"displacement": "displacement_mm", "stress": "stress_mpa"}[quantity]
     labels = [f"{r} {m:g}mm" for r, m in zip(pulls["roi"], pulls["magnitude_mm"])]
-    return (pulls[f"gt_{column}"].to_numpy(), pulls[f"{variant}_{column}"].to_numpy(), labels)
+    return (pulls[f"{reference}_{column}"].to_numpy(), pulls[f"{variant}_{column}"].to_numpy(),
+            labels)
+
+
+#: Table S3's references: column prefix -> condition suffix. The paper's is the ground
+#: truth on its mesh's edges; the second, ours, is the true motion of the graph's own
+#: vertices on its own edges (vessel4d.validation.trial.gt_on_graph_roi_max_medians), so
+#: its agreement measures the reconstruction alone, without the edge-set difference.
+AGREEMENT_REFERENCES = {"gt": "", "graph_gt": ", GT on the graph"}
 
 
 def scf_ablation(roi_rows: pd.DataFrame, *, ddof: int = 0) -> pd.DataFrame:
-    """Table S3: agreement of max-median ROI values with and without SCF.
+    """Table S3: agreement of max-median ROI values with and without SCF, against the
+    paper's ground truth and (where the rows carry it, ``graph_gt_*``) against the ground
+    truth on the reconstruction's own graph (:data:`AGREEMENT_REFERENCES`).
 
     ``ddof`` is the Bland-Altman SD's delta degrees of freedom (the paper's numbers
     use the population SD, 0).
     """
     out = []
+    # A reference some trial lacks (older rows, or NaN: motion not known off the surface)
+    # is left out rather than compared over fewer pairs.
+    references = [ref for ref in AGREEMENT_REFERENCES
+                  if {f"{ref}_displacement_mm", f"{ref}_stress_mpa"} <= set(roi_rows.columns)
+                  and roi_rows[[f"{ref}_displacement_mm", f"{ref}_stress_mpa"]].notna().to_numpy().all()]
     for source, group in _pulls(roi_rows).groupby("source", sort=True):
-        for quantity, unit in (("displacement", "mm"), ("stress", "MPa")):
-            for variant, label in (("scf", "w/ SCF"), ("raw", "w/o SCF")):
-                ref, meas, _ = agreement_pairs(group, variant=variant, quantity=quantity)
-                slope, intercept, r2 = linear_agreement(ref, meas)
-                bias, lower, upper = bland_altman(ref, meas, ddof=ddof)
-                out.append({"source": source, "metric": f"{quantity.capitalize()} ({unit})",
-                            "condition": label, "n_pairs": len(ref), "slope": slope,
-                            "intercept": intercept, "r2": r2, "ba_bias": bias,
-                            "lower_loa": lower, "upper_loa": upper})
+        for reference in references:
+            for quantity, unit in (("displacement", "mm"), ("stress", "MPa")):
+                for variant, label in (("scf", "w/ SCF"), ("raw", "w/o SCF")):
+                    ref, meas, _ = agreement_pairs(group, variant=variant, quantity=quantity,
+                                                   reference=reference)
+                    slope, intercept, r2 = linear_agreement(ref, meas)
+                    bias, lower, upper = bland_altman(ref, meas, ddof=ddof)
+                    out.append({"source": source,
+                                "metric": f"{quantity.capitalize()} ({unit})",
+                                "condition": label + AGREEMENT_REFERENCES[reference],
+                                "n_pairs": len(ref), "slope": slope, "intercept": intercept,
+                                "r2": r2, "ba_bias": bias, "lower_loa": lower,
+                                "upper_loa": upper})
     return pd.DataFrame(out)
 
 

@@ -42,7 +42,7 @@ def filter_primitives(
     is ``>= min_rgb_std`` (near-grey, background-like primitives have std ~ 0); with a
     ``visibility``, also where it is ``>= min_visibility`` (not in the paper: the fit of
     an opaque tube fills its volume with primitives that no training pixel sees, and
-    their cluster centroids sit inside the wall; docs/curation.md). Non-finite values
+    their cluster centroids sit inside the wall; docs/method.md). Non-finite values
     fail every test.
 
     Parameters

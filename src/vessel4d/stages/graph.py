@@ -46,10 +46,10 @@ def cluster_trajectories(
     positions, colors = traj["positions"], traj["colors"]
     n_frames, n_points, _ = positions.shape
     scales, opacity = traj.get("scales"), traj.get("opacity")
-    visibility = traj.get("visibility") if min_visibility > 0 else None
     inputs = {"min_radius_mm": scales, "min_opacity": opacity}
-    if min_visibility > 0:
-        inputs["min_visibility"] = visibility
+    if min_visibility > 0:  # 0 turns the filter off: nothing to apply or skip
+        inputs["min_visibility"] = traj.get("visibility")
+    visibility = inputs.get("min_visibility")
     skipped = [name for name, value in inputs.items() if value is None]
     applied = [name for name in inputs if name not in skipped]
     applied.append("min_rgb_std")

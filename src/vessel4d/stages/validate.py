@@ -36,7 +36,10 @@ def validate_trial(
     Writes one row (``out_csv``: condition, magnitude, geometric metrics at the last
     frame, temporal disagreement, P/R/F at 1, 2, 3 mm, ROI errors of the primary
     variant, median and 90th percentile of its |sigma_e| over the graph edges at the
-    last frame) and the per-ROI max-median table (``out_rois_csv``: GT, raw and SCF).
+    last frame) and the per-ROI max-median table (``out_rois_csv``: GT, raw and SCF, and
+    the ground truth on the graph's own vertices and edges, ``graph_gt_*``:
+    :func:`vessel4d.validation.trial.gt_on_graph_roi_max_medians`; NaN where the trial's
+    true motion is not known away from its surface samples).
     ``source`` names the reconstruction source (e.g. ``oracle``) in both tables.
     """
     from vessel4d.validation import trial as vt
@@ -59,6 +62,16 @@ def validate_trial(
     gt_disp, gt_stress = vt.gt_roi_max_medians(
         gt["mesh/vertices"], gt["mesh/edges"], rois, youngs_modulus_mpa=youngs_modulus_mpa,
         poisson_ratio=poisson_ratio)
+    true_vertices = vt.true_trajectories(result["rest_positions"], gt.attrs["condition"],
+                                         gt.attrs["magnitude_mm"], gt["surface/points"])
+    if true_vertices is None:
+        log.warning("%s: the condition's known motion does not reproduce the ground truth's "
+                    "samples: no ground truth on the graph (graph_gt_* columns NaN)", gt_path)
+        graph_disp = graph_stress = np.full(len(names), np.nan)
+    else:
+        graph_disp, graph_stress = vt.gt_on_graph_roi_max_medians(
+            true_vertices, result["edges"], result["roi_membership"],
+            youngs_modulus_mpa=youngs_modulus_mpa, poisson_ratio=poisson_ratio)
     row.update(vt.roi_errors(gt_disp, result[f"{variant}/max_median_displacement_mm"],
                              gt_stress, result[f"{variant}/max_median_stress_mpa"]))
     # The bulk control's statistic (Fig. 5): a rigid motion should leave every edge unloaded.
@@ -75,15 +88,14 @@ def validate_trial(
         "gt_stress_mpa": gt_stress,
         "scf_stress_mpa": result["scf/max_median_stress_mpa"],
         "raw_stress_mpa": result["raw/max_median_stress_mpa"],
+        "graph_gt_displacement_mm": graph_disp,
+        "graph_gt_stress_mpa": graph_stress,
     })
     log.info("validation (%s, %s tracks): CD %.3f mm, precision@1mm %.3f, displacement "
              "error %.3f mm (mean absolute over the ROIs)", source, variant, row["cd_mm"],
              row["precision_1mm"], row["displacement_error_mm_abs"])
     write_csv(pd.DataFrame([row]), out_csv)
     write_csv(per_roi, out_rois_csv)
-
-
-#: Tables of the synthetic validation: file stem -> (builder, caption, label).
 
 
 #: Tables of the synthetic validation: file stem -> (builder, caption, label).

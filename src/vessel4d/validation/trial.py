@@ -3,7 +3,9 @@
 The paper's Table 1 / S1 row of a trial: geometric metrics at the last frame (P =
 tracked graph vertices, G = dense ground-truth surface samples), temporal Chamfer
 disagreement over all frames, and the ROI errors of the max-median displacement and
-stress proxy against the same ROI spheres on the ground-truth mesh graph.
+stress proxy against the same ROI spheres on the ground-truth mesh graph (the paper's
+definition) and, as a diagnostic, against the ground truth carried by the reconstruction's
+own graph (:func:`gt_on_graph_roi_max_medians`).
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from vessel4d import metrics
 from vessel4d.metrics import StressSettings
 from vessel4d.validation.geometry import (
     chamfer,
+    directed_distances,
     median_spacing,
     precision_recall_fscore,
     temporal_cd_disagreement,
@@ -43,18 +46,22 @@ def geometric_metrics(pred_frames: np.ndarray, gt_frames: np.ndarray, *,
         definition), ``cd_norm_recon`` (CD / that spacing of the reconstructed points at
         t = 0: our GT is sampled ~6x more densely than the paper's, whose Table S1 implies
         0.6 mm, so ``cd_norm`` is not comparable with its ~3 and this one is closer),
-        ``gt_spacing_mm``, ``recon_spacing_mm``, ``delta_cd_mm``, ``delta_cd_rel`` and
+        ``gt_spacing_mm``, ``recon_spacing_mm``, ``gap_max_mm`` (the largest distance from a
+        ground-truth point to the nearest reconstructed one: a vessel segment without
+        tracked vertices shows here), ``delta_cd_mm``, ``delta_cd_rel`` and
         ``precision_<tau>mm``, ``recall_<tau>mm``, ``fscore_<tau>mm``; the non-temporal
         ones at the last frame.
     """
     last_pred, last_gt = pred_frames[-1], gt_frames[-1]
     cd = chamfer(last_pred, last_gt)
+    _, g2p = directed_distances(last_pred, last_gt)
     delta_mm, delta_rel = temporal_cd_disagreement(pred_frames, gt_frames)
     gt_spacing, recon_spacing = median_spacing(gt_frames[0]), median_spacing(pred_frames[0])
     out = {"cd_p2g_mm": cd["p2g"], "cd_g2p_mm": cd["g2p"], "cd_mm": cd["symmetric"],
            "cd_norm": cd["symmetric"] / gt_spacing,
            "cd_norm_recon": cd["symmetric"] / recon_spacing,
            "gt_spacing_mm": gt_spacing, "recon_spacing_mm": recon_spacing,
+           "gap_max_mm": float(g2p.max()),
            "delta_cd_mm": delta_mm, "delta_cd_rel": delta_rel}
     for tau in taus_mm:
         p, r, f = precision_recall_fscore(last_pred, last_gt, tau_mm=tau)
@@ -91,6 +98,87 @@ def gt_roi_max_medians(mesh_vertices: np.ndarray, mesh_edges: np.ndarray, rois, 
             metrics.roi_displacement(mesh_vertices, members, name=roi.name))[0])
         sigma.append(metrics.max_median(
             metrics.roi_stress(stress, mesh_edges, members, name=roi.name))[0])
+    return np.array(disp), np.array(sigma)
+
+
+def true_trajectories(points_mm: np.ndarray, condition: str, magnitude_mm: float,
+                      gt_points: np.ndarray, *, tolerance_mm: float = 0.01) -> np.ndarray | None:
+    """The synthetic phantom's known deformation evaluated at arbitrary rest points.
+
+    The condition's displacement field (:func:`vessel4d.synthetic.deform.make_deformation`)
+    is defined in 3-D, so it moves a point inside the wall (where the reconstruction's
+    vertices sit) as the material there moves. It is used only when it reproduces the
+    ground truth's own surface samples within ``tolerance_mm`` in every frame (the same
+    phantom, magnitude and frame ramp); otherwise the trial's motion is not known away from
+    those samples and None is returned.
+
+    Parameters
+    ----------
+    points_mm : ndarray, shape (K, 3)
+        Rest positions (mm).
+    condition : str
+        The ground truth's ``condition`` attribute.
+    magnitude_mm : float
+        Its ``magnitude_mm`` attribute.
+    gt_points : ndarray, shape (T, S, 3)
+        The ground truth's surface samples per frame (mm).
+    tolerance_mm : float, keyword-only
+        Largest deviation from them accepted (mm; the stored samples are interpolated on
+        the deformed mesh, ~1 um from the field).
+
+    Returns
+    -------
+    ndarray, shape (T, K, 3), or None
+    """
+    from vessel4d.synthetic.deform import deform_points, make_deformation
+
+    gt = np.asarray(gt_points, dtype=np.float64)
+    try:
+        deformation = make_deformation(str(condition), float(magnitude_mm))
+    except ValueError:
+        return None
+    if np.abs(deform_points(deformation, gt[0], len(gt)) - gt).max() > tolerance_mm:
+        return None
+    return deform_points(deformation, np.asarray(points_mm, dtype=np.float64), len(gt))
+
+
+def gt_on_graph_roi_max_medians(true_vertices: np.ndarray, edges: np.ndarray,
+                                roi_membership: np.ndarray, *,
+                                youngs_modulus_mpa: float = StressSettings.youngs_modulus_mpa,
+                                poisson_ratio: float = StressSettings.poisson_ratio
+                                ) -> tuple[np.ndarray, np.ndarray]:
+    """Ground-truth max-median ROI displacement and stress proxy on the reconstruction's
+    own graph.
+
+    The graph's vertices moved by the true motion (:func:`true_trajectories`), the metrics
+    taken on the graph's own edges and ROI members. The paper's ground truth
+    (:func:`gt_roi_max_medians`) takes them on the ground-truth mesh's edges instead, so
+    its comparison with ours mixes the reconstruction's error with the difference between
+    the two edge sets; this one isolates the former.
+
+    Parameters
+    ----------
+    true_vertices : ndarray, shape (T, K, 3)
+        The graph's vertices moved by the true motion (mm).
+    edges : ndarray of int, shape (E, 2)
+        The graph's edges.
+    roi_membership : ndarray of bool, shape (R, K)
+        ROI members among the vertices (as the metrics stage chose them).
+
+    Returns
+    -------
+    displacement_mm, stress_mpa : ndarray, shape (R,)
+    """
+    stress = metrics.neo_hookean_stress(metrics.edge_stretch(true_vertices, edges),
+                                        youngs_modulus_mpa=youngs_modulus_mpa,
+                                        poisson_ratio=poisson_ratio)
+    disp, sigma = [], []
+    for k, member in enumerate(np.asarray(roi_membership, dtype=bool)):
+        members = np.flatnonzero(member)
+        disp.append(metrics.max_median(
+            metrics.roi_displacement(true_vertices, members, name=f"ROI {k}"))[0])
+        sigma.append(metrics.max_median(
+            metrics.roi_stress(stress, edges, members, name=f"ROI {k}"))[0])
     return np.array(disp), np.array(sigma)
 
 
