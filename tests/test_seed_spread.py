@@ -123,36 +123,33 @@ def test_stage_writes_csv_and_latex(tmp_path):
 
 
 def _grid_case():
-    """A 6 x 6 grid of ground-truth samples 1.2 mm apart, stretched 2 % along x over
-    three frames; tracked vertices on the samples with 0.01 mm noise at the last frame,
-    plus a vertex 5 mm off the surface and a second vertex on sample 0."""
+    """A 6 x 6 grid of vertices 1.2 mm apart whose true motion stretches it 2 % along x
+    over three frames; the tracks follow it with 0.01 mm noise at the last frame."""
     rng = np.random.default_rng(4)
     xy = np.stack(np.meshgrid(np.arange(6), np.arange(6), indexing="ij"), -1).reshape(-1, 2)
     rest = np.column_stack([xy * 1.2, np.zeros(36)])
-    gt = np.stack([rest, rest * [1.01, 1, 1], rest * [1.02, 1, 1]])
-    grid_edges = [(i * 6 + j, i * 6 + j + 1) for i in range(6) for j in range(5)]
-    grid_edges += [(i * 6 + j, (i + 1) * 6 + j) for i in range(5) for j in range(6)]
-    vertices = np.concatenate([gt, gt[:, :1] + [0, 0, 5.0], gt[:, :1]], axis=1)
-    vertices[-1, :36] += rng.normal(scale=0.01, size=(36, 3))
-    edges = np.array(grid_edges + [(0, 36), (0, 37)])
-    return vertices, edges, gt, np.array(grid_edges)
+    truth = np.stack([rest, rest * [1.01, 1, 1], rest * [1.02, 1, 1]])
+    edges = [(i * 6 + j, i * 6 + j + 1) for i in range(6) for j in range(5)]
+    edges += [(i * 6 + j, (i + 1) * 6 + j) for i in range(5) for j in range(6)]
+    vertices = truth.copy()
+    vertices[-1] += rng.normal(scale=0.01, size=(36, 3))
+    return vertices, np.array(edges), truth
 
 
 def test_stretch_noise_matches_a_direct_computation():
     from vessel4d.graph.coherence import spatial_coherence_filter
     from vessel4d.validation.stretch_noise import STRETCH_NOISE_COLUMNS, stretch_noise
 
-    vertices, edges, gt, compared = _grid_case()
-    table = stretch_noise(vertices, edges, gt, iterations=(0, 1, 5))
+    vertices, edges, truth = _grid_case()
+    table = stretch_noise(vertices, edges, truth, iterations=(0, 1, 5))
     assert list(table.columns) == list(STRETCH_NOISE_COLUMNS)
     assert table["scf_iterations"].tolist() == [0, 1, 5]
-    # The off-surface vertex and the edge between two vertices on one sample are left out.
     assert (table["n_edges"] == 60).all()
 
     def lengths(x):
-        return np.linalg.norm(x[compared[:, 0]] - x[compared[:, 1]], axis=1)
+        return np.linalg.norm(x[edges[:, 0]] - x[edges[:, 1]], axis=1)
 
-    true = lengths(gt[-1]) / lengths(gt[0])
+    true = lengths(truth[-1]) / lengths(truth[0])
     # 30 edges along x stretched by 2 %, 30 across unchanged: median |lambda - 1| = 0.01.
     np.testing.assert_allclose(table["gt_strain_median"], 0.01, rtol=1e-9)
     mu = 1.15 / 3
@@ -180,8 +177,10 @@ def test_stretch_noise_matches_a_direct_computation():
 def test_stretch_noise_refuses_what_it_cannot_compare():
     from vessel4d.validation.stretch_noise import stretch_noise
 
-    vertices, edges, gt, _ = _grid_case()
-    with pytest.raises(ValueError, match="same frames"):
-        stretch_noise(vertices[:2], edges, gt)
-    with pytest.raises(ValueError, match="no edge has both endpoints within 0.1 mm"):
-        stretch_noise(vertices + [0, 0, 1.0], edges, gt, match_mm=0.1)
+    vertices, edges, truth = _grid_case()
+    with pytest.raises(ValueError, match="same frames and vertices"):
+        stretch_noise(vertices[:2], edges, truth)
+    with pytest.raises(ValueError, match="start at the tracks' rest positions"):
+        stretch_noise(vertices, edges, truth + [0, 0, 1.0])
+    with pytest.raises(ValueError, match="no edge"):
+        stretch_noise(vertices, edges[:0], truth)

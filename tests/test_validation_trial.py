@@ -167,3 +167,34 @@ def test_validation_row_reports_the_last_frame_edge_stress(oracle_run):
     assert row["edge_stress_p90_mpa"] == pytest.approx(np.quantile(stress, 0.9), rel=1e-7)
     # (The CSV keeps 9 significant digits.) A 3 mm pull loads some edges above the median.
     assert row["edge_stress_p90_mpa"] > row["edge_stress_median_mpa"] > 0
+
+
+def test_stretch_noise_stage_on_the_oracle_compares_every_edge_with_its_true_stretch(
+        oracle_run, tmp_path):
+    import shutil
+
+    import h5py
+
+    from vessel4d.errors import InputError
+    from vessel4d.stages.noise import stretch_noise_table
+
+    tracks, gt = oracle_run / "trial" / "tracks.h5", oracle_run / "synth" / "gt.h5"
+    out = tmp_path / "noise.csv"
+    stretch_noise_table([tracks], [gt], ["t"], {"t": 0}, out, iterations=(0, 1))
+    table = pd.read_csv(out)
+    edges = read_artifact(tracks, "tracks")["edges"]
+    assert table["scf_iterations"].tolist() == [0, 1] and (table["n_edges"] == len(edges)).all()
+    assert table["condition"].tolist() == ["3 mm"] * 2 and table["seed"].tolist() == [0, 0]
+    # The oracle follows the true motion up to its noise: the stretch error is a fraction
+    # of the true strain, and zero-mean.
+    raw = table.iloc[0]
+    assert raw["stretch_error_median"] < 0.3 * raw["gt_strain_median"]
+    assert abs(raw["stretch_error_mean"]) < 0.2 * raw["stretch_error_median"] + 1e-4
+    # A ground truth whose recorded magnitude its samples do not follow is refused.
+    wrong = tmp_path / "gt.h5"
+    shutil.copy(gt, wrong)
+    with h5py.File(wrong, "r+") as f:
+        f.attrs["magnitude_mm"] = 2.0
+    with pytest.raises(InputError, match="does not reproduce its surface samples"):
+        stretch_noise_table([tracks], [wrong], ["t"], {"t": 0}, tmp_path / "n2.csv")
+    assert not (tmp_path / "n2.csv").exists()

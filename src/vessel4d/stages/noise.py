@@ -16,7 +16,7 @@ def stretch_noise_table(tracks: Sequence[PathLike], gts: Sequence[PathLike],
                         coherence: Mapping | None = None, stress: Mapping | None = None,
                         iterations: Sequence[int] = (0, 1, 3, 10, 30)) -> None:
     """``tables/stretch_noise.csv``: the edge-stretch error of each trial's raw and
-    SCF-filtered tracks against its ground truth
+    SCF-filtered tracks against its true motion
     (:func:`vessel4d.validation.stretch_noise.stretch_noise`), one row per trial and SCF
     iteration count, with the trial's condition (Table 1's label from the ground truth's
     condition and magnitude: ``Bulk``, ``3 mm``) and reconstruction seed.
@@ -29,6 +29,7 @@ def stretch_noise_table(tracks: Sequence[PathLike], gts: Sequence[PathLike],
     from vessel4d.io import open_artifact
     from vessel4d.metrics import StressSettings
     from vessel4d.validation.stretch_noise import stretch_noise
+    from vessel4d.validation.trial import true_trajectories
 
     scf = CoherenceSettings(**(coherence or {}))
     material = StressSettings(**(stress or {}))
@@ -39,10 +40,15 @@ def stretch_noise_table(tracks: Sequence[PathLike], gts: Sequence[PathLike],
                                                                "present"))
         with open_artifact(gt_h5, "synthetic-gt") as truth:
             surface = truth["surface/points"][()]
-            label = condition_label(str(truth.attrs["condition"]),
-                                    float(truth.attrs["magnitude_mm"]))
+            condition, magnitude = str(truth.attrs["condition"]), float(truth.attrs["magnitude_mm"])
+        label = condition_label(condition, magnitude)
+        moved = true_trajectories(vertices[0], condition, magnitude, surface)
+        if moved is None:
+            raise InputError(f"{gt_h5}: the known motion of condition {condition!r} "
+                             f"({magnitude:g} mm) does not reproduce its surface samples: "
+                             "the true stretch of the graph's edges is unknown")
         try:
-            table = stretch_noise(vertices, edges, surface, present=present,
+            table = stretch_noise(vertices, edges, moved, present=present,
                                   iterations=iterations, coherence=scf, stress=material)
         except ValueError as exc:
             raise InputError(f"{tracks_h5} against {gt_h5}: {exc}") from exc

@@ -1,8 +1,9 @@
 """How much of the stress proxy is edge-stretch noise, and what SCF does to it.
 
-For a reconstructed synthetic trial, each tracked vertex is matched to its nearest
-ground-truth surface sample at frame 0 (the same material point in every frame), so
-every graph edge has a true stretch ``lambda_GT`` beside ours. At the last frame (the
+For a reconstructed synthetic trial, every tracked vertex is moved by the phantom's known
+deformation from its own rest position (:func:`vessel4d.validation.trial.true_trajectories`,
+defined inside the wall too, where the vertices sit), so every graph edge has a true
+stretch ``lambda_GT`` beside ours. At the last frame (the
 largest deformation of the synthetic ramps) the table gives, for the raw tracks and
 after 1, 3, 10 ... Jacobi iterations of the spatial coherence filter (Eqs. 6-8, the
 study's ``coherence`` settings, the paper's being one iteration), the median absolute
@@ -18,8 +19,6 @@ from collections.abc import Sequence
 
 import numpy as np
 import pandas as pd
-from scipy.spatial import cKDTree
-
 from vessel4d.graph.coherence import CoherenceSettings, spatial_coherence_filter
 from vessel4d.metrics import StressSettings, edge_stretch, neo_hookean_stress
 
@@ -28,7 +27,7 @@ __all__ = ["STRETCH_NOISE_COLUMNS", "stretch_noise"]
 #: Column definitions of :func:`stretch_noise` (all at the last frame).
 STRETCH_NOISE_COLUMNS = {
     "scf_iterations": "Jacobi iterations of the spatial coherence filter (0: raw tracks)",
-    "n_edges": "graph edges whose endpoints match different ground-truth samples",
+    "n_edges": "graph edges compared (all of them)",
     "gt_strain_median": "median over the edges of |lambda_GT - 1|",
     "stretch_error_median": "median over the edges of |lambda - lambda_GT|",
     "stretch_error_mean": "mean over the edges of lambda - lambda_GT (signed)",
@@ -38,13 +37,12 @@ STRETCH_NOISE_COLUMNS = {
 }
 
 
-def stretch_noise(vertices: np.ndarray, edges: np.ndarray, gt_points: np.ndarray, *,
+def stretch_noise(vertices: np.ndarray, edges: np.ndarray, true_vertices: np.ndarray, *,
                   present: np.ndarray | None = None,
                   iterations: Sequence[int] = (0, 1, 3, 10),
                   coherence: CoherenceSettings = CoherenceSettings(),
-                  stress: StressSettings = StressSettings(),
-                  match_mm: float = 1.5) -> pd.DataFrame:
-    """Edge-stretch error of raw and SCF-filtered tracks against the ground truth.
+                  stress: StressSettings = StressSettings()) -> pd.DataFrame:
+    """Edge-stretch error of raw and SCF-filtered tracks against the true motion.
 
     Parameters
     ----------
@@ -52,9 +50,8 @@ def stretch_noise(vertices: np.ndarray, edges: np.ndarray, gt_points: np.ndarray
         Raw tracked vertex positions (mm), frame 0 the rest state.
     edges : ndarray of int, shape (E, 2)
         The locked graph's edges.
-    gt_points : ndarray, shape (T, S, 3)
-        Ground-truth surface samples (mm), the same material points in every frame, at
-        the same frame times as ``vertices``.
+    true_vertices : ndarray, shape (T, K, 3)
+        The same vertices moved by the true motion from ``vertices[0]`` (mm).
     present : ndarray of bool, shape (T, K), optional
         Observed vertices (passed to the filter).
     iterations : sequence of int, keyword-only
@@ -63,9 +60,6 @@ def stretch_noise(vertices: np.ndarray, edges: np.ndarray, gt_points: np.ndarray
         The filter's other settings (``iterations`` is replaced by each entry above).
     stress : StressSettings, keyword-only
         Material of the stress proxy.
-    match_mm : float, keyword-only
-        Vertices farther than this from every ground-truth sample at frame 0 are left
-        out (with their edges).
 
     Returns
     -------
@@ -75,23 +69,21 @@ def stretch_noise(vertices: np.ndarray, edges: np.ndarray, gt_points: np.ndarray
     Raises
     ------
     ValueError
-        Frame counts that differ, or no edge left to compare.
+        Shapes that differ, a truth that does not start at the tracks' rest state, or no
+        edge.
     """
     x = np.asarray(vertices, dtype=np.float64)
-    gt = np.asarray(gt_points, dtype=np.float64)
+    truth = np.asarray(true_vertices, dtype=np.float64)
     edges = np.asarray(edges, dtype=np.int64)
-    if x.ndim != 3 or gt.ndim != 3 or len(x) != len(gt):
-        raise ValueError(f"tracks {x.shape} and ground truth {gt.shape} must be (T, K, 3) and "
-                         "(T, S, 3) with the same frames")
-    distance, nearest = cKDTree(gt[0]).query(x[0])
-    matched = distance <= match_mm
-    used = (matched[edges[:, 0]] & matched[edges[:, 1]]
-            & (nearest[edges[:, 0]] != nearest[edges[:, 1]]))
-    if not used.any():
-        raise ValueError(f"no edge has both endpoints within {match_mm} mm of distinct "
-                         "ground-truth samples")
-    compared = edges[used]
-    true_stretch = edge_stretch(gt[[0, -1]][:, nearest], compared)[-1]
+    if x.ndim != 3 or x.shape != truth.shape:
+        raise ValueError(f"tracks {x.shape} and true motion {truth.shape} must be (T, K, 3) "
+                         "with the same frames and vertices")
+    if not np.allclose(truth[0], x[0], rtol=0.0, atol=1e-9):
+        raise ValueError("the true motion must start at the tracks' rest positions")
+    if len(edges) == 0:
+        raise ValueError("the graph has no edge to compare")
+    compared = edges
+    true_stretch = edge_stretch(truth[[0, -1]], compared)[-1]
     material = dict(youngs_modulus_mpa=stress.youngs_modulus_mpa,
                     poisson_ratio=stress.poisson_ratio)
     gt_stress = np.median(np.abs(neo_hookean_stress(true_stretch, **material)))
@@ -104,7 +96,7 @@ def stretch_noise(vertices: np.ndarray, edges: np.ndarray, gt_points: np.ndarray
         error = ours - true_stretch
         rows.append({
             "scf_iterations": int(count),
-            "n_edges": int(used.sum()),
+            "n_edges": len(compared),
             "gt_strain_median": float(np.median(np.abs(true_stretch - 1.0))),
             "stretch_error_median": float(np.median(np.abs(error))),
             "stretch_error_mean": float(np.mean(error)),
