@@ -244,14 +244,6 @@ PRESETS: dict[str, dict] = {
         # pre-registration the short schedule never finds it (median |sigma_e| 0.41 MPa at
         # the last frame); with it 0.0025 MPa, and the pulls are unchanged (measured).
         "global_motion": "translation",
-        # The fine stage opens the frames progressively over its first half and the time
-        # planes store increments (a frame not yet drawn starts at the motion found for
-        # the last one): the 5 mm pull's M2 branch (ROI R4) moves ~3 mm, more than it is
-        # wide, and drawn from every frame at once its Gaussians lost the target's
-        # silhouette and stopped ~1.2 mm short (seed 0: R4 error -1.16 -> +0.10 mm,
-        # precision 0.941 -> 0.967; the 3 mm pull and the bulk control within their seed
-        # spread except the bulk's precision, 0.969 -> 0.949; docs/reconstruction.md).
-        "time_ramp": 0.5,
         "threads": 1,
         "checkpoint_every": 250,
         "densify": {"densify_from": 100, "densify_until": 1200, "densify_interval": 100,
@@ -266,8 +258,7 @@ PRESETS: dict[str, dict] = {
         # the position head: with 1 mm the 5 mm pull's fast-moving beads were lost
         # (ROI R4 0.6 mm low); with 5 mm every ROI is within 0.2 mm.
         "deformation": {"resolution": (32, 32, 32, 10), "multires": (1,),
-                        "displacement_scale_mm": 5.0, "cumulative_time": True,
-                        "plane_tv_weight": 0.0,
+                        "displacement_scale_mm": 5.0, "plane_tv_weight": 0.0,
                         "time_smoothness_weight": 0.0, "l1_time_planes_weight": 0.0},
     },
 }
