@@ -34,8 +34,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from vessel4d.errors import InputError
 from vessel4d import tables
+from vessel4d.errors import InputError
 from vessel4d.validation import paper
 
 _BEGIN = "<!-- generated: {name} -->"
@@ -441,13 +441,6 @@ def targets_table(results: Path) -> str:
             abs(slope["mean"] - 1) <= slope_tol and r2["mean"] >= r2_min))
     rows = _validation_rows(results)
     bulk = rows[(rows["condition"] == "bulk") & (rows["source"] == "4dgs")]
-    diagnostic = []
-    for metric in ("Displacement (mm)", "Stress (MPa)"):
-        key = (f"{metric}, w/ SCF{tables.AGREEMENT_REFERENCES['graph_gt']}", "slope")
-        if key in s3.index:
-            slope, r2 = s3.loc[key], s3.loc[(key[0], "r2")]
-            diagnostic.append(f"{metric.split(' ')[0].lower()} slope {slope['mean']:.3f} ± "
-                              f"{slope['sd']:.3f}, R^2 {r2['mean']:.3f} ± {r2['sd']:.3f}")
     if not bulk.empty:
         median, p90 = bulk["edge_stress_median_mpa"], bulk["edge_stress_p90_mpa"]
         lines.append(_target_row(
@@ -465,6 +458,13 @@ def targets_table(results: Path) -> str:
                                  f"{max(seconds):.0f} (median {np.median(seconds):.0f}, "
                                  f"{len(seconds)} trials)", max(seconds) <= 240))
     text = "\n".join(head + lines) + "\n"
+    diagnostic = []
+    for metric in ("Displacement (mm)", "Stress (MPa)"):
+        key = f"{metric}, w/ SCF{tables.AGREEMENT_REFERENCES['graph_gt']}"
+        if (key, "slope") in s3.index:
+            slope, r2 = s3.loc[(key, "slope")], s3.loc[(key, "r2")]
+            diagnostic.append(f"{metric.split(' ')[0].lower()} slope {slope['mean']:.3f} ± "
+                              f"{slope['sd']:.3f}, R^2 {r2['mean']:.3f} ± {r2['sd']:.3f}")
     if diagnostic:
         text += ("\nAgainst the ground truth on the reconstruction's own graph (its vertices "
                  "moved by the phantom's known deformation, the proxy on its own edges; not "
