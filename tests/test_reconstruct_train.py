@@ -358,18 +358,12 @@ def test_reconstruct_stage_exports_each_gaussians_visibility(problem, tmp_path, 
         _, expected = render_training_views(model, field, data, config, keep_renders=False)
     real = train_module.render_frame
 
-    def gsplat_without_cuda(model, deformation, camera, t, cfg, *, static):
-        # A stand-in for gsplat: the torch image without the weights.
-        if cfg.backend == "gsplat":
-            return dataclasses.replace(
-                real(model, deformation, camera, t, dataclasses.replace(cfg, backend="torch"),
-                     static=static), max_weight=None)
-        return real(model, deformation, camera, t, cfg, static=static)
+    def without_weights(*args, **kwargs):
+        return dataclasses.replace(real(*args, **kwargs), max_weight=None)
 
-    monkeypatch.setattr(train_module, "render_frame", gsplat_without_cuda)
+    monkeypatch.setattr(train_module, "render_frame", without_weights)
     with torch.no_grad():
-        renders, fallback = render_training_views(
-            model, field, data, dataclasses.replace(config, backend="gsplat"))
+        renders, fallback = render_training_views(model, field, data, config)
     np.testing.assert_allclose(fallback, expected, atol=1e-12)
     assert renders.shape == (len(data.cameras), len(data.times), data.cameras[0].height,
                              data.cameras[0].width, 3)

@@ -19,7 +19,6 @@ import numpy as np
 import pandas as pd
 
 from vessel4d.errors import InputError
-from vessel4d.graph.filtering import FilterSettings
 from vessel4d.io import read_artifact, write_artifact
 from vessel4d.io.tables import write_table
 from vessel4d.reconstruct.config import preset_config
@@ -75,6 +74,7 @@ def load_training_views(views: Mapping[str, np.ndarray], *, image_px: int | None
     return TrainingViews(out_images, out_masks, cameras, times, [str(n) for n in views["view_names"]])
 
 
+
 def render_training_views(model, deformation, data, config, *, keep_renders=True):
     """Render every training view at every training time, with each Gaussian's visibility.
 
@@ -97,13 +97,11 @@ def render_training_views(model, deformation, data, config, *, keep_renders=True
         rasterizer, which reports it; a backend that does not (gsplat) is rendered a
         second time with it.
     """
-    import dataclasses
-
     import torch
 
+    from vessel4d.reconstruct.raster import rasterize
     from vessel4d.reconstruct.train import render_frame
 
-    with_weights = dataclasses.replace(config, backend="torch")
     renders, visibility = [], torch.zeros(len(model.means), dtype=torch.float64)
     for camera in data.cameras:
         renders.append([])
@@ -113,8 +111,10 @@ def render_training_views(model, deformation, data, config, *, keep_renders=True
                 renders[-1].append(out.image.clamp(0, 1).cpu().numpy())
             weight = out.max_weight
             if weight is None:
-                weight = render_frame(model, deformation, camera, float(time), with_weights,
-                                      static=False).max_weight
+                means, log_scales, quats = deformation(model.means, model.log_scales,
+                                                       model.quats, float(time))
+                weight = rasterize(means, quats, torch.exp(log_scales), model.opacities(),
+                                   model.colors(), camera, backend="torch").max_weight
             visibility = torch.maximum(visibility, weight.cpu())
     return (np.asarray(renders) if keep_renders else None), visibility.numpy()
 
@@ -214,10 +214,9 @@ def reconstruct_trial(views_path: PathLike, out: PathLike, *, preset: str = "cpu
     with torch.no_grad():
         renders, visibility = render_training_views(
             model, deformation, data, config, keep_renders=psnr_csv is not None or preview is not None)
-        threshold = FilterSettings.min_visibility
-        log.info("reconstruct: %d of %d Gaussians reach a compositing weight of %g (the "
-                 "filter stage's default min_visibility) in some training pixel",
-                 int((visibility >= threshold).sum()), len(visibility), threshold)
+        log.info("reconstruct: %d of %d Gaussians reach a compositing weight of 0.01 in some "
+                 "training pixel (visibility; the filter stage's min_visibility uses it)",
+                 int((visibility >= 0.01).sum()), len(visibility))
         positions, scales = [], []
         for time in all_times:
             means_t, log_scales_t, _ = deformation(model.means, model.log_scales, model.quats,

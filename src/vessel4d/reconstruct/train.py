@@ -26,7 +26,7 @@ from vessel4d.errors import InputError
 from vessel4d.reconstruct.config import ReconstructionConfig
 from vessel4d.reconstruct.gaussians import GaussianModel
 from vessel4d.reconstruct.optim import make_optimizer_from_config, step_schedule
-from vessel4d.reconstruct.raster import rasterize
+from vessel4d.reconstruct.raster import RasterCamera, rasterize
 from vessel4d.reconstruct.strategy import DensificationStrategy
 
 log = logging.getLogger("vessel4d")
