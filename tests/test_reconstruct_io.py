@@ -99,6 +99,57 @@ def test_visual_hull_min_views_tolerates_one_bad_mask(synthetic_frame0):
     assert robust.contains(d["gt"]).mean() >= 0.99
 
 
+def _ball_disks(rig, centre, radius_mm):
+    """(V, H, W) bool: each camera's image of a ball (its outline drawn as a filled disk)."""
+    disks = []
+    for c in range(len(rig)):
+        w, h = (int(v) for v in rig.image_size[c])
+        pc = rig.R_cam_world[c] @ np.asarray(centre, float) + rig.t_cam_world[c]
+        uv = (rig.K[c] @ pc)[:2] / pc[2]
+        disk = np.zeros((h, w), np.uint8)
+        cv2.circle(disk, (int(round(uv[0])), int(round(uv[1]))),
+                   int(math.ceil(rig.K[c, 0, 0] * radius_mm / pc[2])), 1, thickness=-1)
+        disks.append(disk.astype(bool))
+    return np.stack(disks)
+
+
+def test_visual_hull_unknown_pixels_carve_nothing(synthetic_frame0):
+    d = synthetic_frame0
+    full = init.carve_visual_hull(d["masks"], *_cams(d["rig"]))
+    # A strut in front of the vessel in three views: its band hides the vessel there.
+    masks, unknown = d["masks"].copy(), np.zeros_like(d["masks"])
+    for v in (1, 4, 7):
+        rows = np.flatnonzero(masks[v].any(axis=1))
+        band = slice(rows[len(rows) // 3], rows[len(rows) // 3] + 12)
+        unknown[v, band] = True
+        masks[v, band] = False
+    strict = init.carve_visual_hull(masks, *_cams(d["rig"]))
+    hull = init.carve_visual_hull(masks, *_cams(d["rig"]), unknown=unknown)
+    lost, kept = strict.contains(d["gt"]).mean(), hull.contains(d["gt"]).mean()
+    print(f"hidden band: containment {lost:.3f} -> {kept:.3f}, volume "
+          f"{hull.volume_mm3 / full.volume_mm3 - 1:+.2%} against the intact hull")
+    assert lost < 0.95 and kept >= 0.999
+    # Measured +4.7 %: where a band carves nothing, six views still do.
+    assert full.volume_mm3 <= hull.volume_mm3 < 1.08 * full.volume_mm3
+    # An occluder seen everywhere (a ball away from the vessel, unknown in every view)
+    # stays out: it is vessel in no view; as vessel in a bare majority it would be in.
+    centre, radius = np.array([0.0, -8.0, 0.0]), 2.0
+    ball = init.carve_visual_hull(d["masks"], *_cams(d["rig"]),
+                                  unknown=_ball_disks(d["rig"], centre, radius) & ~d["masks"])
+    inner = centre + np.random.default_rng(0).uniform(-0.5, 0.5, (200, 3))
+    assert not ball.contains(inner).any()
+    assert abs(ball.volume_mm3 - full.volume_mm3) < 0.02 * full.volume_mm3
+    disks = _ball_disks(d["rig"], centre, radius)
+    half = len(disks) // 2 + 1
+    control = init.carve_visual_hull(np.concatenate([d["masks"][:half] | disks[:half],
+                                                     d["masks"][half:]]),
+                                     *_cams(d["rig"]), unknown=np.concatenate(
+                                         [np.zeros_like(disks[:half]), disks[half:]]))
+    assert control.contains(inner).all()
+    with pytest.raises(InputError, match="unknown has shape"):
+        init.carve_visual_hull(d["masks"], *_cams(d["rig"]), unknown=unknown[:3])
+
+
 def test_visual_hull_input_errors(synthetic_frame0):
     d = synthetic_frame0
     with pytest.raises(InputError, match="min_views"):

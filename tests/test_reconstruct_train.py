@@ -103,6 +103,31 @@ def test_training_lowers_the_loss_and_is_deterministic(problem):
         assert torch.equal(pa[key], pb[key]), key
 
 
+def test_hidden_pixels_take_no_part_in_training(problem):
+    data, points, colors, bounds = problem
+    hidden = np.zeros(data.masks.shape, dtype=bool)
+    hidden[:, :, 12:20, :] = True            # a strut's band across every view
+    rng = np.random.default_rng(5)
+    images, masks = data.images.copy(), data.masks.copy()
+    images[hidden] = rng.random((int(hidden.sum()), 3), dtype=np.float32)
+    masks[hidden] = rng.random(int(hidden.sum())) < 0.5
+    config = _small_config()
+
+    def run(images, masks, occluded):
+        views = TrainingViews(images, masks, data.cameras, data.times, data.names,
+                              occluded=occluded)
+        return _params(train(views, config, init_points=points, init_colors=colors,
+                             bounds_mm=bounds, progress=False))
+
+    reference = run(data.images, data.masks, hidden)
+    scrambled = run(images, masks, hidden)
+    for key in reference:
+        assert torch.equal(reference[key], scrambled[key]), key
+    # Control: without the occluded region the scrambled pixels change the result.
+    unmarked = run(images, masks, None)
+    assert any(not torch.equal(reference[k], unmarked[k]) for k in reference)
+
+
 # Inside coarse, at the boundary, in fine, and after the last iteration (a run killed
 # before its outputs were written).
 @pytest.mark.parametrize("stop_after", [6, 12, 18, 36])
@@ -234,15 +259,34 @@ def test_presets_and_overrides():
     assert preset_config("cpu-demo", {"lambda_mask": 1}).lambda_mask == 1
 
 
-def _write_views(path, cams, images, masks):
+def _write_views(path, cams, images, masks, occluded=None):
     V, T = masks.shape[:2]
+    extra = {} if occluded is None else {"occluded": occluded}
     write_artifact(path, "views", {
-        "images": np.rint(images * 255).astype(np.uint8), "masks": masks,
+        **extra, "images": np.rint(images * 255).astype(np.uint8), "masks": masks,
         "view_names": [f"cam{v + 1}" for v in range(V)], "time_s": np.arange(T) / 20.0,
         "K": np.stack([c.K for c in cams]), "R_cam_world": np.stack([c.R_cam_world for c in cams]),
         "t_cam_world": np.stack([c.t_cam_world for c in cams]),
         "image_size": np.full((V, 2), SIZE), "crop_box": np.tile([0, 0, SIZE, SIZE], (V, 1))},
         attrs={"undistorted": True})
+
+
+def test_load_training_views_carries_the_occluded_region(problem, tmp_path):
+    data, *_ = problem
+    occluded = np.random.default_rng(3).random(data.masks.shape) < 0.03
+    occluded &= ~data.masks
+    views = tmp_path / "views.h5"
+    _write_views(views, data.cameras, data.images, data.masks, occluded)
+    full = load_training_views(read_artifact(views, "views"), image_px=None, frames=np.arange(2))
+    np.testing.assert_array_equal(full.occluded, occluded[:, :2])
+    half = load_training_views(read_artifact(views, "views"), image_px=SIZE // 2,
+                               frames=np.arange(N_FRAMES))
+    blocks = occluded.reshape(*occluded.shape[:2], SIZE // 2, 2, SIZE // 2, 2).any(axis=(3, 5))
+    np.testing.assert_array_equal(half.occluded, blocks & ~half.masks)
+    plain = tmp_path / "plain.h5"
+    _write_views(plain, data.cameras, data.images, data.masks)
+    assert load_training_views(read_artifact(plain, "views"), image_px=None,
+                               frames=np.arange(2)).occluded is None
 
 
 def test_reconstruct_stage_writes_trajectories_and_diagnostics(problem, tmp_path):
@@ -358,12 +402,18 @@ def test_reconstruct_stage_exports_each_gaussians_visibility(problem, tmp_path, 
         _, expected = render_training_views(model, field, data, config, keep_renders=False)
     real = train_module.render_frame
 
-    def without_weights(*args, **kwargs):
-        return dataclasses.replace(real(*args, **kwargs), max_weight=None)
+    def gsplat_without_cuda(model, deformation, camera, t, cfg, *, static):
+        # A stand-in for gsplat: the torch image without the weights.
+        if cfg.backend == "gsplat":
+            return dataclasses.replace(
+                real(model, deformation, camera, t, dataclasses.replace(cfg, backend="torch"),
+                     static=static), max_weight=None)
+        return real(model, deformation, camera, t, cfg, static=static)
 
-    monkeypatch.setattr(train_module, "render_frame", without_weights)
+    monkeypatch.setattr(train_module, "render_frame", gsplat_without_cuda)
     with torch.no_grad():
-        renders, fallback = render_training_views(model, field, data, config)
+        renders, fallback = render_training_views(
+            model, field, data, dataclasses.replace(config, backend="gsplat"))
     np.testing.assert_allclose(fallback, expected, atol=1e-12)
     assert renders.shape == (len(data.cameras), len(data.times), data.cameras[0].height,
                              data.cameras[0].width, 3)

@@ -12,8 +12,8 @@ from test_segment_helpers import (gt_arrays, iou, recording_images, synthetic_tr
                                   write_frames)
 from vessel4d.errors import InputError
 from vessel4d.io import read_artifact
-from vessel4d.segment import (UV_BENCHTOP, ThresholdParams, flag_flicker, segment_frames,
-                              threshold_mask)
+from vessel4d.segment import (UV_BENCHTOP, ThresholdParams, flag_flicker, occluder_mask,
+                              segment_frames, threshold_mask)
 from vessel4d.segment.report import coverage_figure, plot_coverage
 
 
@@ -55,7 +55,7 @@ def test_threshold_masks_match_true_silhouettes_clean(clean, tmp_path):
 
 def test_threshold_masks_match_true_silhouettes_benchtop(benchtop):
     _, gt, images = benchtop
-    masks = np.array([[threshold_mask(img, **UV_BENCHTOP.as_dict()) for img in view]
+    masks = np.array([[threshold_mask(img, **UV_BENCHTOP.mask_kwargs()) for img in view]
                       for view in images])
     ious = _per_view_iou(masks, gt["coverage"])
     print("benchtop per-view IoU:", np.round(ious, 4).tolist())
@@ -64,6 +64,74 @@ def test_threshold_masks_match_true_silhouettes_benchtop(benchtop):
     # bright struts and background get segmented, so the preset is needed.
     naive = threshold_mask(images[0, 0])
     assert iou(naive, gt["coverage"][0, 0] >= 128) < 0.5
+
+
+def _strut_coverage(gt, camera):
+    """Ray-cast silhouette coverage (H, W) of the benchtop's struts alone in one camera."""
+    from vessel4d.synthetic.cameras import Rig
+    from vessel4d.synthetic.generate import _clutter
+    from vessel4d.synthetic.render import render_mesh
+
+    rig = Rig(gt["names"], gt["K"], gt["R"], gt["t"], gt["image_size"])
+    struts, _ = _clutter(None)
+    vertices, faces, offset = [], [], 0
+    for v, f, _rgb in struts:
+        vertices.append(v)
+        faces.append(f + offset)
+        offset += len(v)
+    result = render_mesh(rig, camera, np.concatenate(vertices), np.concatenate(faces),
+                         shade_fn=lambda f, b: np.ones((len(f), 3)), supersample=3)
+    return result.coverage
+
+
+def test_occluder_mask_covers_the_struts_and_nothing_far_from_them(benchtop):
+    import cv2
+
+    _, gt, images = benchtop
+    recalls = []
+    for v in range(len(images)):
+        strut = _strut_coverage(gt, v)
+        reach = cv2.dilate((strut > 0).astype(np.uint8), cv2.getStructuringElement(
+            cv2.MORPH_ELLIPSE, (2 * UV_BENCHTOP.occluder_dilate_px + 3,) * 2)).astype(bool)
+        for image in images[v]:
+            vessel = threshold_mask(image, **UV_BENCHTOP.mask_kwargs())
+            occluded = occluder_mask(image, vessel, UV_BENCHTOP)
+            assert not (occluded & vessel).any()
+            # Every pixel mostly covered by a strut (and not claimed by the vessel in
+            # front of it) is unknown; nothing is beyond the dilation of the struts.
+            seen = (strut >= 0.5) & ~vessel
+            if seen.sum() >= 20:
+                recalls.append(float(occluded[seen].mean()))
+            assert not (occluded & ~reach).any(), v
+    print("occluder recall per image:", np.round(recalls, 3).tolist())
+    assert len(recalls) >= len(images) and min(recalls) >= 0.9, recalls
+    with pytest.raises(InputError, match="occluder_contrast"):
+        occluder_mask(images[0, 0], vessel, ThresholdParams())
+
+
+def test_segment_stage_writes_the_occluded_region_only_when_asked(benchtop, tmp_path):
+    _, gt, images = benchtop
+    frames = write_frames(tmp_path / "frames.h5", images[:2], gt["names"][:2], gt["time_s"])
+    out = segment_frames(frames, tmp_path / "masks.h5", threshold_preset="uv-benchtop",
+                         progress=False)
+    art = read_artifact(out, "masks")
+    assert art.params["threshold"]["occluder_contrast"] == UV_BENCHTOP.occluder_contrast
+    for v in range(2):
+        for t in range(images.shape[1]):
+            vessel = threshold_mask(images[v, t], **UV_BENCHTOP.mask_kwargs())
+            np.testing.assert_array_equal(art["masks"][v, t], vessel)
+            np.testing.assert_array_equal(art["occluded"][v, t],
+                                          occluder_mask(images[v, t], vessel, UV_BENCHTOP))
+    assert art["occluded"].any()
+    plain = segment_frames(frames, tmp_path / "plain.h5", threshold_preset="uv-benchtop",
+                           threshold={"occluder_contrast": None}, progress=False)
+    plain = read_artifact(plain, "masks")
+    assert "occluded" not in plain
+    np.testing.assert_array_equal(plain["masks"], art["masks"])
+    with pytest.raises(InputError, match="occluder_contrast"):
+        ThresholdParams(occluder_contrast=-1.0)
+    with pytest.raises(InputError, match="occluder_dilate_px"):
+        ThresholdParams(occluder_dilate_px=1.5)
 
 
 def test_boundary_sits_at_half_coverage_on_an_analytic_edge():

@@ -15,7 +15,7 @@ from vessel4d.io import read_artifact, write_artifact
 from vessel4d.segment import segment_frames
 from vessel4d.synthetic.cameras import paper_rig
 from vessel4d.views import (adjust_intrinsics, camera_angle_x, crop_box, prepare_views,
-                            project_points, resize_mask)
+                            project_points, resize_mask, resize_region)
 
 
 @pytest.fixture(scope="session")
@@ -69,6 +69,41 @@ def test_resize_mask_area_rule_matches_block_mean():
     mask = rng.random((40, 40)) < 0.5
     block = mask.reshape(10, 4, 10, 4).mean(axis=(1, 3))
     np.testing.assert_array_equal(resize_mask(mask, 10), block >= 0.5)
+
+
+def test_resize_region_any_rule_matches_block_any():
+    rng = np.random.default_rng(1)
+    region = rng.random((40, 40)) < 0.05
+    block = region.reshape(10, 4, 10, 4).any(axis=(1, 3))
+    np.testing.assert_array_equal(resize_region(region, 10), block)
+    assert not resize_region(np.zeros((40, 40), bool), 10).any()
+
+
+def test_occluded_region_follows_the_crop_and_resize(trial, tmp_path):
+    gt, frames, masks, calib = trial
+    source = read_artifact(masks, "masks")
+    rng = np.random.default_rng(2)
+    occluded = rng.random(source["masks"].shape) < 0.02
+    occluded[:, :, 100:110, :] = True           # a strut-like band across every view
+    data = {name: source[name] for name in ("masks", "coverage", "flicker", "view_names",
+                                            "time_s")}
+    with_occluders = write_artifact(tmp_path / "masks.h5", "masks", {**data, "occluded": occluded},
+                                    attrs={"backend": "threshold"})
+    out = prepare_views(frames, with_occluders, calib, tmp_path / "views.h5", size_px=240,
+                        resize_px=120, progress=False)
+    art = read_artifact(out, "views")
+    plain = read_artifact(prepare_views(frames, masks, calib, tmp_path / "plain.h5", size_px=240,
+                                        resize_px=120, progress=False), "views")
+    assert "occluded" not in plain
+    np.testing.assert_array_equal(art["masks"], plain["masks"])
+    np.testing.assert_array_equal(art["images"], plain["images"])
+    for v in range(len(art["masks"])):
+        x0, y0, w, h = art["crop_box"][v]
+        crop = occluded[v, :, y0:y0 + h, x0:x0 + w]
+        # Independent: 2 x 2 blocks of the crop, any pixel hidden; vessel pixels win.
+        expected = crop.reshape(len(crop), 120, 2, 120, 2).any(axis=(2, 4)) & ~art["masks"][v]
+        np.testing.assert_array_equal(art["occluded"][v], expected)
+    assert art["occluded"].any()
 
 
 def _inside_fraction(masks, K, R, t, surface, *, dilate_px=0):

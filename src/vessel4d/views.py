@@ -27,7 +27,7 @@ from vessel4d.io import ArtifactWriter, open_artifact, read_artifact
 log = logging.getLogger("vessel4d")
 
 __all__ = ["adjust_intrinsics", "camera_angle_x", "crop_box", "prepare_views",
-           "project_points", "rescale_intrinsics", "resize_image", "resize_mask"]
+           "project_points", "rescale_intrinsics", "resize_image", "resize_mask", "resize_region"]
 
 # Relative tolerance on equal width and height scale factors (frames vs calibration).
 _SCALE_TOL = 1e-6
@@ -134,6 +134,28 @@ def resize_mask(mask: np.ndarray, out_px: int) -> np.ndarray:
     return area >= 0.5
 
 
+def resize_region(region: np.ndarray, out_px: int) -> np.ndarray:
+    """Resize an (h, w) bool region conservatively: an output pixel is True when any of it is.
+
+    For the unknown (occluded) pixels: an output pixel partly hidden is not known to
+    show the background.
+    """
+    area = cv2.resize(np.asarray(region, dtype=np.float32), (int(out_px), int(out_px)),
+                      interpolation=cv2.INTER_AREA)
+    # INTER_AREA sums float32 weights: a covered fraction of 1e-7 is rounding, not cover.
+    return area > 1e-6
+
+
+def _view_region(region, setup) -> np.ndarray:
+    """Undistort (nearest), crop and resize one (H, W) bool region of a source frame."""
+    region = np.asarray(region, dtype=bool)
+    if setup["remap"] is not None:
+        region = cv2.remap(region.astype(np.uint8), *setup["remap"], cv2.INTER_NEAREST,
+                           borderMode=cv2.BORDER_CONSTANT).astype(bool)
+    x0, y0, cw, ch = setup["box"]
+    return region[y0:y0 + ch, x0:x0 + cw]
+
+
 def _frame_intrinsics(calib, cam: int, frame_w: int, frame_h: int, path: Path) -> np.ndarray:
     K = np.asarray(calib["K"][cam], dtype=np.float64)
     cw, ch = (int(v) for v in calib["image_size"][cam])
@@ -162,7 +184,10 @@ def prepare_views(frames, masks, calibration, out, *, size_px: int = 1200,
     (3) crop a square of ``round(size_px * s)`` px centred on the projection of
     the world (board) origin, shifted to stay inside the image; (4) resize to
     ``resize_px`` (images ``INTER_AREA``, masks by area fraction >= 0.5);
-    (5) set pixels outside the mask to black.
+    (5) set pixels outside the mask to black. An ``occluded`` region in ``masks``
+    (pixels an occluder may hide the vessel in) follows the same undistortion and
+    crop; after a resize an output pixel is occluded when any of its area is
+    (:func:`resize_region`), unless it is a vessel pixel.
 
     Parameters
     ----------
@@ -212,6 +237,10 @@ def prepare_views(frames, masks, calibration, out, *, size_px: int = 1200,
         if mask_data.shape != (n_views, n_frames, height, width):
             raise InputError(f"{masks}: masks have shape {mask_data.shape}, expected "
                              f"{(n_views, n_frames, height, width)} as in {frames}")
+        occluded = mk.get("occluded")
+        if occluded is not None and occluded.shape != mask_data.shape:
+            raise InputError(f"{masks}: occluded has shape {occluded.shape}, expected "
+                             f"{mask_data.shape} as its masks")
         time_s = np.asarray(fr["time_s"][()], dtype=np.float64)
         missing = [n for n in view_names if n not in cam_names]
         if missing:
@@ -263,9 +292,11 @@ def prepare_views(frames, masks, calibration, out, *, size_px: int = 1200,
         }
         params = {"size_px": int(size_px), "resize_px": None if resize_px is None else int(resize_px),
                   "undistort": bool(undistort)}
-        with ArtifactWriter(out, "views", data=data,
-                            streamed={"images": (n_views, n_frames, out_px, out_px, 3),
-                                      "masks": (n_views, n_frames, out_px, out_px)},
+        streamed = {"images": (n_views, n_frames, out_px, out_px, 3),
+                    "masks": (n_views, n_frames, out_px, out_px)}
+        if occluded is not None:
+            streamed["occluded"] = streamed["masks"]
+        with ArtifactWriter(out, "views", data=data, streamed=streamed,
                             params=params,
                             inputs={"frames": frames, "masks": masks, "calibration": calibration},
                             attrs={"undistorted": bool(undistort)}) as w:
@@ -275,19 +306,21 @@ def prepare_views(frames, masks, calibration, out, *, size_px: int = 1200,
                     x0, y0, cw, ch = s["box"]
                     for t in range(n_frames):
                         image = np.asarray(images[v, t])
-                        mask = np.asarray(mask_data[v, t], dtype=bool)
                         if s["remap"] is not None:
                             image = cv2.remap(image, *s["remap"], cv2.INTER_LINEAR,
                                               borderMode=cv2.BORDER_CONSTANT)
-                            mask = cv2.remap(mask.astype(np.uint8), *s["remap"], cv2.INTER_NEAREST,
-                                             borderMode=cv2.BORDER_CONSTANT).astype(bool)
                         image = image[y0:y0 + ch, x0:x0 + cw]
-                        mask = mask[y0:y0 + ch, x0:x0 + cw]
+                        mask = _view_region(mask_data[v, t], s)
                         if s["out_px"] != cw:
                             image = resize_image(image, s["out_px"])
                             mask = resize_mask(mask, s["out_px"])
                         w["images"][v, t] = np.where(mask[:, :, None], image, 0).astype(np.uint8)
                         w["masks"][v, t] = mask
+                        if occluded is not None:
+                            hidden = _view_region(occluded[v, t], s)
+                            if s["out_px"] != cw:
+                                hidden = resize_region(hidden, s["out_px"])
+                            w["occluded"][v, t] = hidden & ~mask
                         bar.update(1)
     log.info("views: %d views x %d frames, %d px -> %s", n_views, n_frames, out_px, out)
     return out

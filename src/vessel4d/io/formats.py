@@ -339,7 +339,7 @@ CALIBRATION = FormatSpec(
 
 MASKS = FormatSpec(
     name="masks",
-    version="1.0.0",
+    version="1.1.0",  # 1.1: optional occluded
     doc="Vessel masks of every view and frame, with a coverage report.",
     datasets=(
         _d("masks", ("view", "frame", "height", "width"), "1", "bool",
@@ -347,6 +347,9 @@ MASKS = FormatSpec(
         _d("coverage", ("view", "frame"), "1", "float64", "mask fraction of the image"),
         _d("flicker", ("view", "frame"), "1", "bool",
            "sudden coverage change against the previous frame (re-prompt candidates)"),
+        _d("occluded", ("view", "frame", "height", "width"), "1", "bool",
+           "pixels where an occluder (strut, tool) may hide the vessel: unknown, neither "
+           "vessel nor background; never a vessel pixel (1.1)", required=False),
         _d("view_names", ("view",), "1", "str", "camera name of each view"),
         _d("time_s", ("frame",), "s", "float64", "frame times (as in frames.h5)"),
     ),
@@ -355,13 +358,17 @@ MASKS = FormatSpec(
 
 VIEWS = FormatSpec(
     name="views",
-    version="1.0.0",
+    version="1.1.0",  # 1.1: optional occluded
     doc="Reconstruction-ready views: masked, undistorted, cropped (and resized) frames with "
         "the exactly adjusted pinhole cameras.",
     datasets=(
         _d("images", ("view", "frame", "height", "width", "rgb"), "1", "uint8",
            "RGB frames, non-vessel pixels black, chunked per frame"),
         _d("masks", ("view", "frame", "height", "width"), "1", "bool", "vessel masks"),
+        _d("occluded", ("view", "frame", "height", "width"), "1", "bool",
+           "pixels an occluder may hide the vessel in (from masks.h5; an output pixel is "
+           "unknown when any of its source pixels is, unless it is a vessel pixel) (1.1)",
+           required=False),
         _d("view_names", ("view",), "1", "str", "camera name of each view"),
         _d("time_s", ("frame",), "s", "float64", "frame times"),
         _d("K", ("view", "row", "col"), "px", "float64",

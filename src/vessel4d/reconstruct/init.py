@@ -226,13 +226,13 @@ class VisualHull:
         return inside & (kept[pos] == target)
 
 
-def carve_visual_hull(masks, K, R, t, image_size, *, bounds_mm=None, voxel_mm: float = 0.5,
-                      min_views: int | None = None,
+def carve_visual_hull(masks, K, R, t, image_size, *, unknown=None, bounds_mm=None,
+                      voxel_mm: float = 0.5, min_views: int | None = None,
                       margin_px: float = math.sqrt(2.0)) -> VisualHull:
     """Carve the conservative visual hull of one frame's masks (coarse to fine).
 
     Parameters are those of :func:`visual_hull_points` (``masks``, ``K``, ``R``,
-    ``t``, ``image_size``, ``bounds_mm``, ``voxel_mm``, ``min_views``,
+    ``t``, ``image_size``, ``unknown``, ``bounds_mm``, ``voxel_mm``, ``min_views``,
     ``margin_px``).
 
     Returns
@@ -252,8 +252,18 @@ def carve_visual_hull(masks, K, R, t, image_size, *, bounds_mm=None, voxel_mm: f
               else _check_bounds(bounds_mm))
     # Distance (px) from every pixel to the nearest mask pixel centre: one lookup per
     # voxel and view decides whether the voxel's image touches the silhouette.
-    dist = [cv2.distanceTransform((~masks[v]).astype(np.uint8), cv2.DIST_L2,
-                                  cv2.DIST_MASK_PRECISE) for v in range(n_views)]
+    dist = [_distance_to(masks[v]) for v in range(n_views)]
+    vessel = None
+    if unknown is not None:
+        unknown = np.asarray(unknown).astype(bool, copy=False)
+        if unknown.shape != masks.shape:
+            raise InputError(f"visual hull: unknown has shape {unknown.shape}, expected the "
+                             f"masks' {masks.shape}")
+        # An unknown pixel may hide the vessel, so it carves nothing; but a voxel must
+        # still be vessel in most views, or an occluder's own volume (seen as unknown
+        # everywhere) would join the hull.
+        vessel = (dist, n_views // 2 + 1)
+        dist = [_distance_to(masks[v] | unknown[v]) for v in range(n_views)]
     ratio = max(float(np.max(bounds[1] - bounds[0])) / voxel_mm / _COARSE_CELLS, 1.0)
     levels = math.ceil(math.log2(ratio))
     coarse_shape = np.maximum(np.ceil((bounds[1] - bounds[0]) / (voxel_mm * 2 ** levels)),
@@ -264,7 +274,11 @@ def carve_visual_hull(masks, K, R, t, image_size, *, bounds_mm=None, voxel_mm: f
     for level in range(levels, -1, -1):
         size_mm = voxel_mm * 2 ** level
         centres = bounds[0] + (ijk + 0.5) * size_mm
-        ijk = ijk[_carve(centres, size_mm, cams, need, margin_px, final=level == 0)]
+        keep = _carve(centres, size_mm, cams, need, margin_px, final=level == 0)
+        if vessel is not None:
+            keep &= _carve(centres, size_mm, (K, R, t, vessel[0], width, height), vessel[1],
+                           margin_px, final=level == 0)
+        ijk = ijk[keep]
         if level:
             ijk = (2 * ijk[:, None, :] + _CHILDREN[None]).reshape(-1, 3)
     shape = tuple(int(n) for n in coarse_shape * 2 ** levels)
@@ -273,9 +287,15 @@ def carve_visual_hull(masks, K, R, t, image_size, *, bounds_mm=None, voxel_mm: f
                          "that the masks belong to the given cameras, or lower min_views")
     hull = VisualHull(bounds[0].copy(), float(voxel_mm), shape, ijk, _on_surface(ijk, shape))
     log.info("visual hull: %d voxels of %.3g mm kept (%.4g mm^3), %d on the surface, "
-             "%d views (min_views %d)", len(ijk), voxel_mm, hull.volume_mm3,
-             int(hull.surface.sum()), n_views, need)
+             "%d views (min_views %d%s)", len(ijk), voxel_mm, hull.volume_mm3,
+             int(hull.surface.sum()), n_views, need,
+             "" if vessel is None else f"; unknown pixels carve nothing, vessel in {vessel[1]}")
     return hull
+
+
+def _distance_to(region: np.ndarray) -> np.ndarray:
+    """Distance (px) from every pixel to the nearest pixel centre of ``region``."""
+    return cv2.distanceTransform((~region).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
 
 
 def _check_hull_inputs(masks, K, R, t, image_size, images, min_views, voxel_mm, margin_px):
@@ -305,7 +325,7 @@ def _check_hull_inputs(masks, K, R, t, image_size, images, min_views, voxel_mm, 
     return masks, K, R, t, size, need
 
 
-def visual_hull_points(masks, K, R, t, image_size, *, images=None, bounds_mm=None,
+def visual_hull_points(masks, K, R, t, image_size, *, images=None, unknown=None, bounds_mm=None,
                        voxel_mm: float = 0.5, min_views: int | None = None,
                        margin_px: float = math.sqrt(2.0), n_points: int = 20_000,
                        seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -328,6 +348,11 @@ def visual_hull_points(masks, K, R, t, image_size, *, images=None, bounds_mm=Non
         whose mask contains the point's projection. Without images (or where no
         mask contains the projection) the colour is the mean vessel colour of all
         views, or grey 0.5 without images.
+    unknown : array_like of bool, shape (V, H, W), optional, keyword-only
+        Pixels where an occluder may hide the vessel (``occluded`` of the views).
+        They carve nothing (a voxel projecting there counts as inside that view),
+        but a kept voxel must project into the vessel masks of a majority of the
+        views (``V // 2 + 1``), so the occluder's own volume stays out.
     bounds_mm : array_like, shape (2, 3), optional, keyword-only
         Carving box ``[[xmin, ymin, zmin], [xmax, ymax, zmax]]`` (mm). Default
         :func:`view_frustum_bounds` (the views' common field of view around the
@@ -369,8 +394,8 @@ def visual_hull_points(masks, K, R, t, image_size, *, images=None, bounds_mm=Non
         raise InputError(f"visual hull: n_points must be >= 1, got {n_points}")
     masks, K, R, t, _, _ = _check_hull_inputs(masks, K, R, t, image_size, images, min_views,
                                               voxel_mm, margin_px)
-    hull = carve_visual_hull(masks, K, R, t, image_size, bounds_mm=bounds_mm, voxel_mm=voxel_mm,
-                             min_views=min_views, margin_px=margin_px)
+    hull = carve_visual_hull(masks, K, R, t, image_size, unknown=unknown, bounds_mm=bounds_mm,
+                             voxel_mm=voxel_mm, min_views=min_views, margin_px=margin_px)
     surface = hull.ijk[hull.surface]
     rng = np.random.default_rng(seed)
     n_points = int(n_points)
@@ -484,7 +509,8 @@ def hull_points_from_views(views_h5, *, frame: int = 0, **kwargs) -> tuple[np.nd
         Frame whose masks are carved (the paper's frame 0).
     **kwargs
         Keyword parameters of :func:`visual_hull_points` (``voxel_mm``,
-        ``min_views``, ``n_points``, ``bounds_mm``, ``margin_px``, ``seed``).
+        ``min_views``, ``n_points``, ``bounds_mm``, ``margin_px``, ``seed``);
+        ``unknown`` defaults to the views' ``occluded`` region when they have one.
 
     Returns
     -------
@@ -502,6 +528,9 @@ def hull_points_from_views(views_h5, *, frame: int = 0, **kwargs) -> tuple[np.nd
                              f"{n_frames} frames")
         masks = np.asarray(views["masks"][:, int(frame)], dtype=bool)
         images = np.asarray(views["images"][:, int(frame)])
+        occluded = views.get("occluded")
+        if occluded is not None and "unknown" not in kwargs:
+            kwargs["unknown"] = np.asarray(occluded[:, int(frame)], dtype=bool)
         cams = [np.asarray(views[name][()]) for name in
                 ("K", "R_cam_world", "t_cam_world", "image_size")]
     try:

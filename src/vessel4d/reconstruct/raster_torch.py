@@ -192,13 +192,6 @@ def _composite(features, u0, v0, nu, nv, row_lo, row_hi, width, alpha_min, alpha
     fdt = features.dtype
     n_pix = (row_hi - row_lo) * width
 
-    def pair_alpha(cols, du, dv):
-        mx, my, ca, cb, cc, opacity = cols[:6]
-        dx = du - mx
-        dy = dv - my
-        power = 0.5 * (ca * dx * dx + cc * dy * dy) + cb * dx * dy
-        return opacity * torch.exp(-power)
-
     def take(values, index):
         return values.index_select(0, index)  # much faster than values[index] on CPU
 
@@ -214,7 +207,8 @@ def _composite(features, u0, v0, nu, nv, row_lo, row_hi, width, alpha_min, alpha
         pu = take(u0, rank) + (local - row * row_len)
         pv = take(bv0, rank) + row
         # Pixel centres at integer coordinates; the threshold needs mean, conic, opacity.
-        alpha = pair_alpha(features.detach()[:6].index_select(1, rank).unbind(0), pu.to(fdt), pv.to(fdt))
+        cols = features.detach()[:6].index_select(1, rank)
+        alpha = cols[5] * _falloff(cols, pu.to(fdt), pv.to(fdt))[2]
         keep = torch.nonzero(alpha >= alpha_min).squeeze(1)
         n_kept = int(keep.numel())
         pix = take((pv - row_lo) * width + pu, keep).to(torch.int32)
@@ -240,6 +234,15 @@ def _composite(features, u0, v0, nu, nv, row_lo, row_hi, width, alpha_min, alpha
     sums, alpha_pix, max_weight = _Composite.apply(features, rank, pix, start_of, pu_f, pv_f,
                                                    n_pix, alpha_max)
     return sums[:3].T, alpha_pix, sums[3], n_kept, max_weight
+
+
+def _falloff(cols, pu, pv):
+    """Offsets ``(dx, dy)`` of pixel centres ``(pu, pv)`` from the pairs' means and the
+    Gaussian falloff ``exp(-q(d))`` with the conic quadratic ``q`` (rows 0-4 of ``cols``:
+    means2d, conic)."""
+    mx, my, ca, cb, cc = cols[:5]
+    dx, dy = pu - mx, pv - my
+    return dx, dy, torch.exp(-(0.5 * (ca * dx * dx + cc * dy * dy) + cb * dx * dy))
 
 
 def _segment_totals(values, pix, n_pix):
@@ -269,11 +272,9 @@ class _Composite(torch.autograd.Function):
     def forward(ctx, features, rank, pix, start_of, pu, pv, n_pix, alpha_max):
         fdt = features.dtype
         cols = features.index_select(1, rank)
-        mx, my, ca, cb, cc, opacity = cols[:6]
         values = cols[6:]
-        dx, dy = pu - mx, pv - my
-        gauss = torch.exp(-(0.5 * (ca * dx * dx + cc * dy * dy) + cb * dx * dy))
-        raw = opacity * gauss
+        dx, dy, gauss = _falloff(cols, pu, pv)
+        raw = cols[5] * gauss
         alpha = raw.clamp(max=alpha_max).to(torch.float64)
         log1m = torch.log1p(-alpha)
         csum_excl = torch.cumsum(log1m, 0) - log1m
@@ -329,7 +330,6 @@ class _Composite(torch.autograd.Function):
         grad_features = torch.zeros((cols.shape[0], ctx.n_features), dtype=fdt,
                                     device=cols.device).index_add(1, rank, grad_cols)
         return grad_features, None, None, None, None, None, None, None
-
 
 
 def rasterize_torch(

@@ -19,10 +19,11 @@ import numpy as np
 import pandas as pd
 
 from vessel4d.errors import InputError
+from vessel4d.graph.filtering import FilterSettings
 from vessel4d.io import read_artifact, write_artifact
 from vessel4d.io.tables import write_table
 from vessel4d.reconstruct.config import preset_config
-from vessel4d.views import adjust_intrinsics, resize_image, resize_mask
+from vessel4d.views import adjust_intrinsics, resize_image, resize_mask, resize_region
 
 log = logging.getLogger("vessel4d")
 
@@ -47,11 +48,17 @@ def training_frames(n_frames: int, count: int | None) -> np.ndarray:
 
 def load_training_views(views: Mapping[str, np.ndarray], *, image_px: int | None,
                         frames: np.ndarray):
-    """TrainingViews from a read ``views`` artifact, resized to ``image_px`` (exact K)."""
+    """TrainingViews from a read ``views`` artifact, resized to ``image_px`` (exact K).
+
+    The ``occluded`` region, when the views have one, is resized conservatively
+    (:func:`~vessel4d.views.resize_region`) and never covers a vessel pixel.
+    """
     from vessel4d.reconstruct.raster import RasterCamera
     from vessel4d.reconstruct.train import TrainingViews
 
     images, masks = views["images"][:, frames], views["masks"][:, frames]
+    occluded = views.get("occluded")
+    occluded = None if occluded is None else occluded[:, frames]
     n_views, n_frames, height, width = masks.shape
     if height != width:
         raise InputError(f"views are {width} x {height} px; the reconstruction expects square "
@@ -59,6 +66,7 @@ def load_training_views(views: Mapping[str, np.ndarray], *, image_px: int | None
     size = width if image_px is None else int(image_px)
     out_images = np.empty((n_views, n_frames, size, size, 3), dtype=np.float32)
     out_masks = np.empty((n_views, n_frames, size, size), dtype=bool)
+    out_occluded = None if occluded is None else np.empty_like(out_masks)
     cameras = []
     for v in range(n_views):
         for f in range(n_frames):
@@ -67,12 +75,15 @@ def load_training_views(views: Mapping[str, np.ndarray], *, image_px: int | None
                 image, mask = resize_image(image, size), resize_mask(mask, size)
             out_images[v, f] = image / 255.0
             out_masks[v, f] = mask
+            if occluded is not None:
+                hidden = occluded[v, f] if size == width else resize_region(occluded[v, f], size)
+                out_occluded[v, f] = hidden & ~mask
         K = adjust_intrinsics(views["K"][v], (0, 0, width, height), size)
         cameras.append(RasterCamera(K=K, R_cam_world=views["R_cam_world"][v],
                                     t_cam_world=views["t_cam_world"][v], width=size, height=size))
     times = normalized_times(views["time_s"])[frames]
-    return TrainingViews(out_images, out_masks, cameras, times, [str(n) for n in views["view_names"]])
-
+    return TrainingViews(out_images, out_masks, cameras, times, [str(n) for n in views["view_names"]],
+                         occluded=out_occluded)
 
 
 def render_training_views(model, deformation, data, config, *, keep_renders=True):
@@ -97,11 +108,13 @@ def render_training_views(model, deformation, data, config, *, keep_renders=True
         rasterizer, which reports it; a backend that does not (gsplat) is rendered a
         second time with it.
     """
+    import dataclasses
+
     import torch
 
-    from vessel4d.reconstruct.raster import rasterize
     from vessel4d.reconstruct.train import render_frame
 
+    with_weights = dataclasses.replace(config, backend="torch")
     renders, visibility = [], torch.zeros(len(model.means), dtype=torch.float64)
     for camera in data.cameras:
         renders.append([])
@@ -111,10 +124,8 @@ def render_training_views(model, deformation, data, config, *, keep_renders=True
                 renders[-1].append(out.image.clamp(0, 1).cpu().numpy())
             weight = out.max_weight
             if weight is None:
-                means, log_scales, quats = deformation(model.means, model.log_scales,
-                                                       model.quats, float(time))
-                weight = rasterize(means, quats, torch.exp(log_scales), model.opacities(),
-                                   model.colors(), camera, backend="torch").max_weight
+                weight = render_frame(model, deformation, camera, float(time), with_weights,
+                                      static=False).max_weight
             visibility = torch.maximum(visibility, weight.cpu())
     return (np.asarray(renders) if keep_renders else None), visibility.numpy()
 
@@ -179,6 +190,7 @@ def reconstruct_trial(views_path: PathLike, out: PathLike, *, preset: str = "cpu
     if config.init == "visual-hull" or config.global_motion == "translation":
         hull_points, hull_colors = visual_hull_points(
             data.masks[:, 0], K, R, t, size, images=(data.images[:, 0] * 255).astype(np.uint8),
+            unknown=None if data.occluded is None else data.occluded[:, 0],
             voxel_mm=config.init_voxel_mm, n_points=config.init_points, seed=config.seed)
         if len(hull_points) == 0:
             raise InputError(f"{views_path}: the visual hull of frame 0 is empty (masks "
@@ -214,9 +226,10 @@ def reconstruct_trial(views_path: PathLike, out: PathLike, *, preset: str = "cpu
     with torch.no_grad():
         renders, visibility = render_training_views(
             model, deformation, data, config, keep_renders=psnr_csv is not None or preview is not None)
-        log.info("reconstruct: %d of %d Gaussians reach a compositing weight of 0.01 in some "
-                 "training pixel (visibility; the filter stage's min_visibility uses it)",
-                 int((visibility >= 0.01).sum()), len(visibility))
+        threshold = FilterSettings.min_visibility
+        log.info("reconstruct: %d of %d Gaussians reach a compositing weight of %g (the "
+                 "filter stage's default min_visibility) in some training pixel",
+                 int((visibility >= threshold).sum()), len(visibility), threshold)
         positions, scales = [], []
         for time in all_times:
             means_t, log_scales_t, _ = deformation(model.means, model.log_scales, model.quats,

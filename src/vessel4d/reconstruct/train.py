@@ -7,6 +7,8 @@ result as an uninterrupted one (same seed, same machine and thread count). Each
 iteration draws one frame and ``views_per_iteration`` views of it with a seeded
 ``torch.Generator``; the loss is the mean over those views of L1 (plus optional
 D-SSIM and alpha-vs-mask terms), plus the HexPlane regularisers in the fine stage.
+Pixels an occluder may hide the vessel in (``TrainingViews.occluded``) take no part
+in the losses.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from vessel4d.errors import InputError
 from vessel4d.reconstruct.config import ReconstructionConfig
 from vessel4d.reconstruct.gaussians import GaussianModel
 from vessel4d.reconstruct.optim import make_optimizer_from_config, step_schedule
-from vessel4d.reconstruct.raster import RasterCamera, rasterize
+from vessel4d.reconstruct.raster import rasterize
 from vessel4d.reconstruct.strategy import DensificationStrategy
 
 log = logging.getLogger("vessel4d")
@@ -47,6 +49,10 @@ class TrainingViews:
     times : ndarray, shape (T,)
         Normalised times in [0, 1] of the frames (first 0, last 1).
     names : list of str
+    occluded : ndarray, shape (V, T, H, W), bool, or None
+        Pixels an occluder may hide the vessel in (``views.h5`` ``occluded``): the
+        losses take no part of them (the render is replaced by the target there).
+        None: every pixel is known.
     """
 
     images: np.ndarray
@@ -54,6 +60,7 @@ class TrainingViews:
     cameras: list
     times: np.ndarray
     names: list = field(default_factory=list)
+    occluded: np.ndarray | None = None
 
 
 @dataclass
@@ -192,6 +199,8 @@ def data_fingerprint(data: TrainingViews, init_points, init_colors, bounds_mm,
     """
     digest = hashlib.sha256()
     arrays = [data.images, data.masks, data.times, init_points, init_colors, bounds_mm]
+    if data.occluded is not None:
+        arrays.append(data.occluded)
     if global_translation_mm is not None:
         arrays.append(np.asarray(global_translation_mm, dtype=np.float64))
     for camera in data.cameras:
@@ -256,6 +265,8 @@ def train(data: TrainingViews, config: ReconstructionConfig, *, init_points: np.
     split_extent = densify_extent(config, data.cameras, init_points)
     images = torch.as_tensor(data.images, dtype=torch.float32, device=device)
     masks = torch.as_tensor(data.masks, dtype=torch.float32, device=device)
+    hidden = (None if data.occluded is None
+              else torch.as_tensor(data.occluded, dtype=torch.bool, device=device))
     n_views = images.shape[0]
     if config.views_per_iteration > n_views:
         raise InputError(f"views_per_iteration={config.views_per_iteration} but only {n_views} "
@@ -330,13 +341,19 @@ def train(data: TrainingViews, config: ReconstructionConfig, *, init_points: np.
                 for v in chosen.tolist():
                     out = render_frame(model, deformation, data.cameras[v], t, config, static=static)
                     out.means2d.retain_grad()
-                    target = images[v, frame]
-                    l1 = (out.image - target).abs().mean()
+                    target, target_alpha = images[v, frame], masks[v, frame]
+                    image, alpha = out.image, out.alpha
+                    if hidden is not None:
+                        # Unknown pixels agree with their target: no loss, no gradient.
+                        unknown = hidden[v, frame]
+                        image = torch.where(unknown[:, :, None], target, image)
+                        alpha = torch.where(unknown, target_alpha, alpha)
+                    l1 = (image - target).abs().mean()
                     term = (1.0 - config.lambda_dssim) * l1
                     if config.lambda_dssim:
-                        term = term + config.lambda_dssim * (1.0 - ssim(out.image, target))
+                        term = term + config.lambda_dssim * (1.0 - ssim(image, target))
                     if config.lambda_mask:
-                        term = term + config.lambda_mask * (out.alpha - masks[v, frame]).abs().mean()
+                        term = term + config.lambda_mask * (alpha - target_alpha).abs().mean()
                     loss = loss + term / len(chosen)
                     l1_sum += float(l1.detach())
                     renders.append((v, out))

@@ -17,6 +17,7 @@ _LAZY_EXPORTS = {
     "UV_BENCHTOP": "vessel4d.segment.threshold",
     "flag_flicker": "vessel4d.segment.coverage",
     "mask_coverage": "vessel4d.segment.coverage",
+    "occluder_mask": "vessel4d.segment.threshold",
     "segment_frames": "vessel4d.segment.stage",
     "threshold_mask": "vessel4d.segment.threshold",
     "write_coverage_csv": "vessel4d.segment.coverage",

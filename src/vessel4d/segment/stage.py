@@ -16,7 +16,8 @@ from tqdm import tqdm
 from vessel4d.errors import InputError
 from vessel4d.io import ArtifactWriter, open_artifact
 from vessel4d.segment.coverage import DEFAULT_FLICKER_THRESHOLD, flag_flicker, write_coverage_csv
-from vessel4d.segment.threshold import THRESHOLD_PRESETS, ThresholdParams, threshold_mask
+from vessel4d.segment.threshold import (THRESHOLD_PRESETS, ThresholdParams, occluder_mask,
+                                        threshold_mask)
 
 log = logging.getLogger("vessel4d")
 
@@ -38,8 +39,10 @@ def segment_frames(frames, out, *, backend: str = "threshold",
     out : path-like
         Destination ``masks`` artifact: ``masks`` (view, frame, H, W) bool,
         ``coverage`` and ``flicker`` (view, frame), ``view_names``, ``time_s``;
-        root attribute ``backend``. Written atomically, view by view and frame by
-        frame.
+        root attribute ``backend``; with the threshold parameter
+        ``occluder_contrast`` also ``occluded`` (view, frame, H, W) bool, the pixels
+        an occluder may hide the vessel in (:func:`~vessel4d.segment.threshold.occluder_mask`).
+        Written atomically, view by view and frame by frame.
     backend : {"threshold", "sam2"}
         ``threshold``: :func:`~vessel4d.segment.threshold.threshold_mask` per image.
         ``sam2``: the SAM2 video predictor per view
@@ -86,6 +89,7 @@ def segment_frames(frames, out, *, backend: str = "threshold",
         raise InputError(f"flicker_threshold must be > 0, got {flicker_threshold!r}")
     params: dict[str, Any] = {"backend": backend, "flicker_threshold": float(flicker_threshold)}
     inputs: dict[str, Any] = {"frames": frames}
+    tparams = None
     if backend == "threshold":
         if threshold_preset not in THRESHOLD_PRESETS:
             raise InputError(f"threshold_preset must be one of {sorted(THRESHOLD_PRESETS)}, "
@@ -111,10 +115,14 @@ def segment_frames(frames, out, *, backend: str = "threshold",
         if backend == "sam2":
             view_prompts = _prompts_per_view(Path(prompts), view_names)
         coverage = np.zeros((n_views, n_frames), dtype=np.float64)
+        hidden = np.zeros((n_views, n_frames), dtype=np.float64)
+        with_occluders = tparams is not None and tparams.occluder_contrast is not None
+        streamed = {"masks": (n_views, n_frames, height, width), "coverage": (n_views, n_frames),
+                    "flicker": (n_views, n_frames)}
+        if with_occluders:
+            streamed["occluded"] = (n_views, n_frames, height, width)
         with ArtifactWriter(out, "masks", data={"view_names": view_names, "time_s": time_s},
-                            streamed={"masks": (n_views, n_frames, height, width),
-                                      "coverage": (n_views, n_frames),
-                                      "flicker": (n_views, n_frames)},
+                            streamed=streamed,
                             params=params, inputs=inputs, attrs={"backend": backend}) as w:
             bar = tqdm(total=n_views * n_frames, desc=f"segment ({backend})", unit="frame",
                        disable=not progress)
@@ -122,9 +130,14 @@ def segment_frames(frames, out, *, backend: str = "threshold",
                 for v in range(n_views):
                     if backend == "threshold":
                         for t in range(n_frames):
-                            mask = threshold_mask(images[v, t], **_kwargs(tparams))
+                            image = images[v, t]
+                            mask = threshold_mask(image, **tparams.mask_kwargs())
                             w["masks"][v, t] = mask
                             coverage[v, t] = mask.mean()
+                            if with_occluders:
+                                occluded = occluder_mask(image, mask, tparams)
+                                w["occluded"][v, t] = occluded
+                                hidden[v, t] = occluded.mean()
                             bar.update(1)
                     else:
                         from vessel4d.segment.sam2 import sam2_video_masks
@@ -150,14 +163,14 @@ def segment_frames(frames, out, *, backend: str = "threshold",
     for v in np.flatnonzero(flicker.any(axis=1)):
         log.warning("segment: view %s flickers at frames %s (re-prompt candidates)",
                     view_names[v], np.flatnonzero(flicker[v]).tolist())
+    if with_occluders:
+        log.info("segment: occluders mark %.1f %% of the pixels unknown (median over views "
+                 "and frames; largest %.1f %%, view %s)", 100 * np.median(hidden),
+                 100 * hidden.max(), view_names[int(np.argmax(hidden.max(axis=1)))])
     if report_csv is not None:
         write_coverage_csv(report_csv, view_names, time_s, coverage, flicker)
     log.info("segment: %d views x %d frames -> %s (%s backend)", n_views, n_frames, out, backend)
     return out
-
-
-def _kwargs(params: ThresholdParams) -> dict:
-    return {name: getattr(params, name) for name in params.__dataclass_fields__}
 
 
 def _prompts_per_view(path: Path, view_names: list[str]) -> dict:

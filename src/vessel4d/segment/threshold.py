@@ -24,7 +24,8 @@ import numpy as np
 
 from vessel4d.errors import InputError
 
-__all__ = ["THRESHOLD_PRESETS", "ThresholdParams", "UV_BENCHTOP", "threshold_mask"]
+__all__ = ["THRESHOLD_PRESETS", "ThresholdParams", "UV_BENCHTOP", "occluder_mask",
+           "threshold_mask"]
 
 
 @dataclass(frozen=True)
@@ -56,6 +57,17 @@ class ThresholdParams:
         Keep every 8-connected component whose area is at least this fraction of
         the largest one (occluders can split the vessel into several pieces);
         1.0 keeps only the largest.
+    occluder_contrast : float or None
+        Score *below* ``background_level`` by more than this marks an occluder
+        (a support strut, a tool) that may hide the vessel: those pixels are
+        unknown, neither vessel nor background (:func:`occluder_mask`). None
+        (default): no occluder mask. Only :func:`occluder_mask` uses it and the two
+        below; :func:`threshold_mask` takes the others (:meth:`mask_kwargs`).
+    occluder_open_px : int
+        Radius of the opening that removes noise specks from the occluder mask (px).
+    occluder_dilate_px : int
+        Radius by which the occluder mask grows (px), so that the anti-aliased rim
+        of an occluder, which hides part of a vessel pixel, is unknown too.
     """
 
     weights: tuple[float, float, float] = (1 / 3, 1 / 3, 1 / 3)
@@ -67,6 +79,9 @@ class ThresholdParams:
     open_radius_px: int = 0
     close_radius_px: int = 0
     min_component_fraction: float = 0.1
+    occluder_contrast: float | None = None
+    occluder_open_px: int = 1
+    occluder_dilate_px: int = 2
 
     def __post_init__(self) -> None:
         w = tuple(float(x) for x in np.asarray(self.weights, dtype=np.float64).ravel())
@@ -81,11 +96,19 @@ class ThresholdParams:
             "open_radius_px": int(self.open_radius_px) == self.open_radius_px >= 0,
             "close_radius_px": int(self.close_radius_px) == self.close_radius_px >= 0,
             "min_component_fraction": 0 < self.min_component_fraction <= 1,
+            "occluder_contrast": self.occluder_contrast is None or (
+                not isinstance(self.occluder_contrast, bool)
+                and isinstance(self.occluder_contrast, (int, float))
+                and np.isfinite(self.occluder_contrast) and self.occluder_contrast > 0),
+            "occluder_open_px": int(self.occluder_open_px) == self.occluder_open_px >= 0,
+            "occluder_dilate_px": int(self.occluder_dilate_px) == self.occluder_dilate_px >= 0,
         }
         expected = {
             "blur_sigma_px": ">= 0", "seed_contrast": "> 0", "rim_percentile": "in [0, 100]",
             "fraction": "in (0, 1]", "open_radius_px": "an integer >= 0",
             "close_radius_px": "an integer >= 0", "min_component_fraction": "in (0, 1]",
+            "occluder_contrast": "None or a finite number > 0",
+            "occluder_open_px": "an integer >= 0", "occluder_dilate_px": "an integer >= 0",
         }
         for name, ok in checks.items():
             if not ok:
@@ -115,6 +138,11 @@ class ThresholdParams:
                              f"expected some of {sorted(known)}")
         return cls(**{**asdict(base), **dict(values)})
 
+    def mask_kwargs(self) -> dict:
+        """The keyword arguments of :func:`threshold_mask` (every field but the occluder's)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)
+                if not f.name.startswith("occluder_")}
+
     def as_dict(self) -> dict:
         """Plain JSON-able dict of every parameter (recorded in ``masks.h5``)."""
         values = asdict(self)
@@ -124,9 +152,11 @@ class ThresholdParams:
 
 #: Preset for UV-lit benchtop footage (and the synthetic ``benchtop`` variant): the
 #: dark silicone with red beads is warmer than the blue-purple background and the
-#: bluish struts, so the score is R - B; the background sits near -14 on it.
+#: bluish struts, so the score is R - B; the background sits near -14 on it and the
+#: struts 20-45 below it, hence an occluder mask at 12 below the background.
 UV_BENCHTOP = ThresholdParams(weights=(1.0, 0.0, -1.0), background_level=-14.0,
-                              blur_sigma_px=0.7, seed_contrast=8.0, rim_percentile=25.0)
+                              blur_sigma_px=0.7, seed_contrast=8.0, rim_percentile=25.0,
+                              occluder_contrast=12.0)
 
 
 #: Named starting points of the threshold parameters (config ``threshold_preset``).
@@ -167,16 +197,10 @@ open_radius_px, close_radius_px, min_component_fraction
                         rim_percentile=rim_percentile, fraction=fraction,
                         open_radius_px=open_radius_px, close_radius_px=close_radius_px,
                         min_component_fraction=min_component_fraction)
-    img = np.asarray(image)
-    if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
-        raise InputError(f"image must be (H, W, 3) uint8 RGB, got {img.shape} {img.dtype}")
-    score = img.astype(np.float32) @ np.asarray(p.weights, dtype=np.float32)
-    if p.blur_sigma_px > 0:
-        score = cv2.GaussianBlur(score, (0, 0), p.blur_sigma_px)
-    contrast = score - np.float32(p.background_level)
+    contrast = _contrast(image, p)
     seed = contrast > p.seed_contrast
     if not seed.any():
-        return np.zeros(img.shape[:2], dtype=bool)
+        return np.zeros(contrast.shape, dtype=bool)
     # Eroding drops the seed's own fringe, whose partial coverage would bias the
     # rim level low; a seed too thin to survive erosion is used as it is.
     core = cv2.erode(seed.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
@@ -189,6 +213,55 @@ open_radius_px, close_radius_px, min_component_fraction
     if p.close_radius_px:
         mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, _disk(int(p.close_radius_px)))
     return _large_components(mask, p.min_component_fraction)
+
+
+def occluder_mask(image: np.ndarray, vessel: np.ndarray, params: ThresholdParams) -> np.ndarray:
+    """Pixels where an occluder may hide the vessel (unknown, not background).
+
+    An occluder (a support strut, a tool) is what lies on the far side of the
+    background from the vessel on the score: ``contrast < -occluder_contrast``.
+    The mask is opened by ``occluder_open_px`` (noise specks), grown by
+    ``occluder_dilate_px`` (the occluder's anti-aliased rim over the vessel) and
+    never covers a vessel pixel (the vessel mask wins where both claim a pixel).
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W, 3), uint8
+        RGB image.
+    vessel : ndarray, shape (H, W), bool
+        Its vessel mask (:func:`threshold_mask` with the same ``params``).
+    params : ThresholdParams
+        With ``occluder_contrast`` set.
+
+    Returns
+    -------
+    occluded : ndarray, shape (H, W), bool
+    """
+    if params.occluder_contrast is None:
+        raise InputError("occluder_mask needs the threshold parameter 'occluder_contrast' "
+                         "(None disables the occluder mask)")
+    contrast = _contrast(image, params)
+    vessel = np.asarray(vessel, dtype=bool)
+    if vessel.shape != contrast.shape:
+        raise InputError(f"occluder_mask: vessel mask of shape {vessel.shape} for an image of "
+                         f"{contrast.shape}")
+    occluded = (contrast < -float(params.occluder_contrast)).astype(np.uint8)
+    if params.occluder_open_px:
+        occluded = cv2.morphologyEx(occluded, cv2.MORPH_OPEN, _disk(int(params.occluder_open_px)))
+    if params.occluder_dilate_px:
+        occluded = cv2.dilate(occluded, _disk(int(params.occluder_dilate_px)))
+    return occluded.astype(bool) & ~vessel
+
+
+def _contrast(image: np.ndarray, p: ThresholdParams) -> np.ndarray:
+    """Score ``w . rgb`` (blurred) minus the background level, (H, W) float32."""
+    img = np.asarray(image)
+    if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+        raise InputError(f"image must be (H, W, 3) uint8 RGB, got {img.shape} {img.dtype}")
+    score = img.astype(np.float32) @ np.asarray(p.weights, dtype=np.float32)
+    if p.blur_sigma_px > 0:
+        score = cv2.GaussianBlur(score, (0, 0), p.blur_sigma_px)
+    return score - np.float32(p.background_level)
 
 
 def _large_components(mask: np.ndarray, min_fraction: float) -> np.ndarray:

@@ -19,6 +19,7 @@ from collections.abc import Sequence
 
 import numpy as np
 import pandas as pd
+
 from vessel4d.graph.coherence import CoherenceSettings, spatial_coherence_filter
 from vessel4d.metrics import StressSettings, edge_stretch, neo_hookean_stress
 
@@ -82,8 +83,7 @@ def stretch_noise(vertices: np.ndarray, edges: np.ndarray, true_vertices: np.nda
         raise ValueError("the true motion must start at the tracks' rest positions")
     if len(edges) == 0:
         raise ValueError("the graph has no edge to compare")
-    compared = edges
-    true_stretch = edge_stretch(truth[[0, -1]], compared)[-1]
+    true_stretch = edge_stretch(truth[[0, -1]], edges)[-1]
     material = dict(youngs_modulus_mpa=stress.youngs_modulus_mpa,
                     poisson_ratio=stress.poisson_ratio)
     gt_stress = np.median(np.abs(neo_hookean_stress(true_stretch, **material)))
@@ -92,11 +92,11 @@ def stretch_noise(vertices: np.ndarray, edges: np.ndarray, true_vertices: np.nda
         filtered = x if count == 0 else spatial_coherence_filter(
             x, edges, present=present, alpha=coherence.alpha, kappa=coherence.kappa,
             iterations=int(count), robust=coherence.robust, eps=coherence.eps)
-        ours = edge_stretch(filtered[[0, -1]], compared)[-1]
+        ours = edge_stretch(filtered[[0, -1]], edges)[-1]
         error = ours - true_stretch
         rows.append({
             "scf_iterations": int(count),
-            "n_edges": len(compared),
+            "n_edges": len(edges),
             "gt_strain_median": float(np.median(np.abs(true_stretch - 1.0))),
             "stretch_error_median": float(np.median(np.abs(error))),
             "stretch_error_mean": float(np.mean(error)),

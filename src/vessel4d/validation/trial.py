@@ -88,16 +88,21 @@ def gt_roi_max_medians(mesh_vertices: np.ndarray, mesh_edges: np.ndarray, rois, 
     -------
     displacement_mm, stress_mpa : ndarray, shape (R,)
     """
-    stress = metrics.neo_hookean_stress(metrics.edge_stretch(mesh_vertices, mesh_edges),
+    members = [(roi.name, metrics.sphere_roi(mesh_vertices[0], roi.center_mm, roi.radius_mm))
+               for roi in rois]
+    return _roi_max_medians(mesh_vertices, mesh_edges, members,
+                            youngs_modulus_mpa=youngs_modulus_mpa, poisson_ratio=poisson_ratio)
+
+
+def _roi_max_medians(vertices, edges, named_members, *, youngs_modulus_mpa, poisson_ratio):
+    """Max-median displacement and stress proxy of each ROI (``(name, member indices)``)."""
+    stress = metrics.neo_hookean_stress(metrics.edge_stretch(vertices, edges),
                                         youngs_modulus_mpa=youngs_modulus_mpa,
                                         poisson_ratio=poisson_ratio)
     disp, sigma = [], []
-    for roi in rois:
-        members = metrics.sphere_roi(mesh_vertices[0], roi.center_mm, roi.radius_mm)
-        disp.append(metrics.max_median(
-            metrics.roi_displacement(mesh_vertices, members, name=roi.name))[0])
-        sigma.append(metrics.max_median(
-            metrics.roi_stress(stress, mesh_edges, members, name=roi.name))[0])
+    for name, members in named_members:
+        disp.append(metrics.max_median(metrics.roi_displacement(vertices, members, name=name))[0])
+        sigma.append(metrics.max_median(metrics.roi_stress(stress, edges, members, name=name))[0])
     return np.array(disp), np.array(sigma)
 
 
@@ -169,17 +174,10 @@ def gt_on_graph_roi_max_medians(true_vertices: np.ndarray, edges: np.ndarray,
     -------
     displacement_mm, stress_mpa : ndarray, shape (R,)
     """
-    stress = metrics.neo_hookean_stress(metrics.edge_stretch(true_vertices, edges),
-                                        youngs_modulus_mpa=youngs_modulus_mpa,
-                                        poisson_ratio=poisson_ratio)
-    disp, sigma = [], []
-    for k, member in enumerate(np.asarray(roi_membership, dtype=bool)):
-        members = np.flatnonzero(member)
-        disp.append(metrics.max_median(
-            metrics.roi_displacement(true_vertices, members, name=f"ROI {k}"))[0])
-        sigma.append(metrics.max_median(
-            metrics.roi_stress(stress, edges, members, name=f"ROI {k}"))[0])
-    return np.array(disp), np.array(sigma)
+    members = [(f"ROI {k}", np.flatnonzero(member))
+               for k, member in enumerate(np.asarray(roi_membership, dtype=bool))]
+    return _roi_max_medians(true_vertices, edges, members,
+                            youngs_modulus_mpa=youngs_modulus_mpa, poisson_ratio=poisson_ratio)
 
 
 def roi_errors(gt_displacement: np.ndarray, displacement: np.ndarray,
