@@ -69,13 +69,14 @@ def _args(scene):
     return [scene[k] for k in ("means", "quats", "scales", "opacities", "colors")]
 
 
-def time_view(scene, camera, target, repeat: int) -> dict:
-    """Median forward and forward+backward seconds, pairs, saved autograd bytes."""
+def time_view(scene, camera, target, repeat: int, backend: str = "torch") -> dict:
+    """Median forward and forward+backward seconds, pairs, saved autograd bytes (torch
+    tensors only: the numba backend keeps its per-pair state as numpy arrays)."""
     def once():
         for x in _args(scene):
             x.grad = None
         start = time.perf_counter()
-        out = rasterize(*_args(scene), camera)
+        out = rasterize(*_args(scene), camera, backend=backend)
         mid = time.perf_counter()
         (out.image - target).abs().mean().backward()
         return mid - start, time.perf_counter() - start, out
@@ -93,7 +94,7 @@ def time_view(scene, camera, target, repeat: int) -> dict:
         return x
 
     with torch.autograd.graph.saved_tensors_hooks(pack, lambda x: x):
-        rasterize(*_args(scene), camera)
+        rasterize(*_args(scene), camera, backend=backend)
     return {"fwd": float(np.median(fwd)), "total": float(np.median(total)), "min_total": min(total),
             "pairs": out.n_pairs, "visible": int((out.radii > 0).sum()), "saved_bytes": sum(saved.values())}
 
@@ -122,6 +123,8 @@ def main(argv=None) -> int:
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--quick", action="store_true", help="5k/20k Gaussians at 160 px, 3 repeats")
+    parser.add_argument("--backends", nargs="+", default=["torch", "numba"],
+                        help="CPU backends to time; the first is the baseline of 'speedup'")
     args = parser.parse_args(argv)
     if args.quick:
         args.gaussians, args.px, args.repeat = [5_000, 20_000], [160], 3
@@ -129,26 +132,35 @@ def main(argv=None) -> int:
         torch.set_num_threads(args.threads)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; camera {CAMERA} of the paper "
           f"rig, f = {CROP_FOCAL_PX:.0f} px x size/{CROP_PX}; median of {args.repeat} runs")
-    header = (f"{'gaussians':>9} {'px':>4} {'visible':>7} {'pairs/view':>10} {'fwd ms':>8} "
-              f"{'fwd+bwd ms':>10} {'(min)':>7} {'ms/Mpair':>8} {'saved MiB':>9} {'floor ms':>8} "
-              f"{'ratio':>6}")
+    header = (f"{'backend':>7} {'gaussians':>9} {'px':>4} {'visible':>7} {'pairs/view':>10} "
+              f"{'fwd ms':>8} {'fwd+bwd ms':>10} {'(min)':>7} {'ms/Mpair':>8} {'saved MiB':>9} "
+              f"{'floor ms':>8} {'ratio':>6} {'speedup':>7}")
     print(header)
     print("-" * len(header))
-    worst = 0.0
+    worst = {backend: 0.0 for backend in args.backends}
+    speedups = []
     for px in args.px:
         camera = make_camera(px)
         target = torch.full((px, px, 3), 0.5)
         for n in args.gaussians:
             scene = build_scene(n, args.seed)
-            r = time_view(scene, camera, target, args.repeat)
-            floor = floor_seconds(n, max(r["pairs"], 1), px * px, args.seed)
-            ratio = r["total"] / floor
-            worst = max(worst, ratio)
-            print(f"{n:>9} {px:>4} {r['visible']:>7} {r['pairs']:>10} {1e3 * r['fwd']:>8.1f} "
-                  f"{1e3 * r['total']:>10.1f} {1e3 * r['min_total']:>7.1f} "
-                  f"{1e3 * r['total'] / (r['pairs'] / 1e6):>8.1f} {r['saved_bytes'] / 2**20:>9.1f} "
-                  f"{1e3 * floor:>8.2f} {ratio:>6.1f}")
-    print(f"ratio_to_floor: {worst:.2f} (worst case; fwd+bwd median / pair floor)")
+            baseline = None
+            for backend in args.backends:
+                r = time_view(scene, camera, target, args.repeat, backend)
+                floor = floor_seconds(n, max(r["pairs"], 1), px * px, args.seed)
+                ratio = r["total"] / floor
+                worst[backend] = max(worst[backend], ratio)
+                baseline = baseline or r["total"]
+                speedups.append(baseline / r["total"]) if backend != args.backends[0] else None
+                saved = f"{r['saved_bytes'] / 2**20:>9.1f}" if backend == "torch" else f"{'-':>9}"
+                print(f"{backend:>7} {n:>9} {px:>4} {r['visible']:>7} {r['pairs']:>10} "
+                      f"{1e3 * r['fwd']:>8.1f} {1e3 * r['total']:>10.1f} "
+                      f"{1e3 * r['min_total']:>7.1f} {1e3 * r['total'] / (r['pairs'] / 1e6):>8.1f} "
+                      f"{saved} {1e3 * floor:>8.2f} {ratio:>6.1f} {baseline / r['total']:>7.2f}")
+    for backend, value in worst.items():
+        print(f"ratio_to_floor[{backend}]: {value:.2f} (worst case; fwd+bwd median / pair floor)")
+    if speedups:
+        print(f"speedup_vs_{args.backends[0]}: {min(speedups):.2f} (smallest, fwd+bwd medians)")
     return 0
 
 

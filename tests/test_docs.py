@@ -252,8 +252,10 @@ def test_targets_table_takes_the_worst_condition_and_judges_the_seed_mean(tmp_pa
     tables.mkdir()
     validation.mkdir()
     rows = []
+    # The benchtop-like condition is worse everywhere, but it has its own target.
     for condition, precision, cd, disp in (("Bulk", 0.99, 1.2, 0.01), ("1 mm", 0.985, 1.45, 0.04),
-                                            ("3 mm", 0.97, 1.40, 0.06)):
+                                            ("3 mm", 0.97, 1.40, 0.06),
+                                            ("bench-terminus 1.5 mm", 0.9, 1.9, 0.3)):
         for statistic, mean in (("precision", precision), ("cd_mm", cd),
                                 ("displacement_error_mm_abs", disp)):
             rows.append(dict(source="4dgs", table="Table 1", condition=condition,
@@ -288,16 +290,28 @@ def test_targets_table_takes_the_worst_condition_and_judges_the_seed_mean(tmp_pa
     # The same-graph diagnostic, after the table, from the "GT on the graph" rows.
     assert text.endswith("w/ SCF: displacement slope 0.910 ± 0.020, R^2 0.896 ± 0.020; "
                          "stress slope 1.100 ± 0.020, R^2 0.800 ± 0.020.\n")
-    bench = pd.DataFrame([dict(trial="synth_bench_terminus", condition="bench-terminus",
-                               source="4dgs", variant="scf", precision_1mm=0.94,
-                               gap_max_mm=3.21),
-                          dict(trial="synth_bench_cervical", condition="bench-cervical",
-                               source="4dgs", variant="scf", precision_1mm=0.96,
-                               gap_max_mm=2.5)])
+    # Seed runs of one trial are its seeds: the mean judges the precision, and a gap in
+    # any seed is a lost segment.
+    bench = pd.DataFrame([dict(trial=trial, condition=trial.split("_")[1].replace("bench", "bench-"),
+                               source="4dgs", variant="scf", precision_1mm=p, gap_max_mm=gap)
+                          for trial, p, gap in (
+                              ("synth_benchterminus", 0.96, 2.0),
+                              ("synth_benchterminus_seed1", 0.95, 3.21),
+                              ("synth_benchterminus_seed2", 0.97, 2.2),
+                              ("synth_benchcervical", 0.96, 2.5),
+                              ("synth_benchcervical_seed1", 0.93, 2.4),
+                              ("synth_benchcervical_seed2", 0.95, 2.6))])
     bench.to_csv(validation / "bench.csv", index=False)
     assert docs.bench_precision_line(tmp_path) == (
-        "- Precision at 1 mm of the benchtop-like trials (one seed; target >= 0.95, **not met**): "
-        "`synth_bench_terminus` 0.940, `synth_bench_cervical` 0.960.\n"
-        "- No lost segment (the largest distance from the ground-truth surface to a tracked "
-        "vertex at the last frame, below 3 mm, the paper's largest tolerance: **not met**): "
-        "`synth_bench_terminus` 3.21 mm, `synth_bench_cervical` 2.50 mm.\n")
+        "- Precision at 1 mm of the benchtop-like trials (mean of 3 seeds; target >= 0.95, "
+        "**not met**): `synth_benchcervical` 0.947 (0.960, 0.930, 0.950), "
+        "`synth_benchterminus` 0.960 (0.960, 0.950, 0.970).\n"
+        "- No lost segment in any seed (the largest distance from the ground-truth surface to "
+        "a tracked vertex at the last frame, below 3 mm, the paper's largest tolerance: "
+        "**not met**): `synth_benchcervical` 2.60 mm (2.50, 2.40, 2.60), "
+        "`synth_benchterminus` 3.21 mm (2.00, 3.21, 2.20).\n")
+    # One seed (the default study): the values alone.
+    bench[~bench["trial"].str.contains("seed")].to_csv(validation / "bench.csv", index=False)
+    assert docs.bench_precision_line(tmp_path).startswith(
+        "- Precision at 1 mm of the benchtop-like trials (1 seed; target >= 0.95, met): "
+        "`synth_benchcervical` 0.960, `synth_benchterminus` 0.960.\n")

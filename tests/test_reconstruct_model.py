@@ -277,6 +277,42 @@ def test_cumulative_time_planes_hold_the_last_fitted_value():
     assert float(cumulative.l1_time_planes()) == pytest.approx(0.5 * 3 / 4, rel=1e-6)
 
 
+@pytest.mark.parametrize("cumulative", [False, True])
+def test_numba_kernel_equals_grid_sample_in_values_and_gradients(cumulative):
+    """The compiled sampler against the six grid_sample calls it replaces: two levels,
+    points outside the box (border clamp, zero coordinate gradient there) and inside,
+    float64 to rounding; then torch's gradcheck on the compiled path alone."""
+    pytest.importorskip("numba")
+    torch.manual_seed(3)
+    fields = {k: small_field(cumulative_time=cumulative, kernel=k).double()
+              for k in ("torch", "numba")}
+    with torch.no_grad():
+        for planes in fields["torch"].levels:
+            for p in planes:
+                p.uniform_(0.3, 1.6)
+    fields["numba"].load_state_dict(fields["torch"].state_dict())
+    g = torch.Generator().manual_seed(4)
+    xyz = torch.rand(60, 3, generator=g, dtype=torch.float64) * torch.tensor([30.0, 50.0, 40.0]) \
+        - torch.tensor([15.0, 25.0, 5.0])
+    assert ((xyz < torch.tensor([-10.0, -20.0, 0.0])) | (xyz > torch.tensor([10.0, 20.0, 30.0]))).any()
+    t = torch.rand(60, generator=g, dtype=torch.float64)
+    weights = torch.rand(60, 6, generator=g, dtype=torch.float64)
+    results = {}
+    for kernel, field in fields.items():
+        x = xyz.clone().requires_grad_()
+        out = field(x, t)
+        grads = torch.autograd.grad((out * weights).sum(), [x] + list(field.parameters()))
+        results[kernel] = (out.detach(),) + grads
+    for a, b in zip(results["torch"], results["numba"]):
+        assert float(a.abs().max()) > 0
+        torch.testing.assert_close(b, a, rtol=1e-10, atol=1e-12)
+    field = fields["numba"]
+    x = xyz[:8].clone().requires_grad_()
+    assert torch.autograd.gradcheck(lambda p: field(p, 0.3), (x,), eps=1e-6, atol=1e-7)
+    with pytest.raises(InputError, match="kernel"):
+        small_field(kernel="opencl")
+
+
 # ------------------------------------------------------------------------------- deformation
 @pytest.mark.parametrize("depth", [0, 2])
 def test_deformation_identity_at_init(depth):

@@ -1,6 +1,8 @@
 """Differentiable rasterizers (vessel4d.reconstruct.raster*) against independent computation.
 
-The brute-force reference below evaluates every Gaussian at every pixel in float64 and
+Every test runs on both CPU backends, ``torch`` and ``numba`` (the autouse ``backend``
+fixture gives the module's ``rasterize`` that backend as its default). The brute-force
+reference below evaluates every Gaussian at every pixel in float64 and
 composites each pixel with the literal 3DGS loop (sequential over Gaussians sorted by
 camera depth, alpha clamp, 1/255 skip, stop before T < 1e-4). Its projection is written
 independently of the backend (full 3x3 covariances, another quaternion formula,
@@ -9,6 +11,7 @@ matrix inverse of Sigma_2d).
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 import sys
@@ -22,10 +25,20 @@ torch = pytest.importorskip("torch")
 
 from vessel4d.errors import InputError  # noqa: E402
 from vessel4d.reconstruct import raster_gsplat  # noqa: E402
-from vessel4d.reconstruct.raster import RasterCamera, RasterSettings, rasterize  # noqa: E402
+from vessel4d.reconstruct.raster import RasterCamera, RasterSettings  # noqa: E402
+from vessel4d.reconstruct.raster import rasterize as _rasterize  # noqa: E402
 from vessel4d.reconstruct.raster_torch import rasterize_torch  # noqa: E402
 
 ALPHA_MIN, ALPHA_MAX, T_MIN, EPS2D, NEAR = 1 / 255, 0.99, 1e-4, 0.3, 1.0
+rasterize = _rasterize
+
+
+@pytest.fixture(params=["torch", "numba"], autouse=True)
+def backend(request, monkeypatch):
+    """Each test once per CPU backend: ``rasterize`` defaults to it (an explicit
+    ``backend=`` still wins)."""
+    monkeypatch.setitem(globals(), "rasterize", functools.partial(_rasterize, backend=request.param))
+    return request.param
 
 
 # ----------------------------------------------------------------------------- reference
@@ -152,8 +165,8 @@ def _grads(scene, outputs, weights):
     return torch.autograd.grad(loss, _args(scene), allow_unused=False)
 
 
-@pytest.fixture(scope="module")
-def random_case():
+@pytest.fixture
+def random_case(backend):
     cam = _camera()
     scene = _random_scene(cam)
     out = rasterize(*_args(scene), cam, background=(0.1, 0.2, 0.3))
@@ -468,6 +481,61 @@ def test_bad_inputs_raise_input_error():
         RasterCamera(K=np.eye(2), R_cam_world=np.eye(3), t_cam_world=np.zeros(3), width=4, height=4)
     with pytest.raises(InputError, match="width"):
         RasterCamera(K=np.eye(3), R_cam_world=np.eye(3), t_cam_world=np.zeros(3), width=0, height=4)
+
+
+def _numba_only(backend):
+    if backend != "numba":
+        pytest.skip("about the numba backend itself: once")
+
+
+def test_numba_backend_refuses_tensors_off_the_cpu(backend):
+    _numba_only(backend)
+    cam = _camera()
+    meta = [x.detach().to("meta") for x in _args(_random_scene(cam, n=12))]
+    with pytest.raises(InputError, match='numba.*CPU tensors'):
+        rasterize(*meta, cam, backend="numba")
+
+
+def test_numba_backend_without_numba_names_the_extra(backend, monkeypatch):
+    from vessel4d.reconstruct import jit
+
+    _numba_only(backend)
+    monkeypatch.setattr(jit, "njit", None)                     # as if numba did not import
+    assert not jit.numba_available()
+    cam = _camera()
+    with pytest.raises(InputError, match=r'numba.*\.\[reconstruct\]'):
+        rasterize(*_args(_random_scene(cam, n=12)), cam, backend="numba")
+
+
+def test_numba_matches_torch_on_a_training_sized_float32_scene(backend):
+    """Thousands of overlapping Gaussians in float32, as in training: the two CPU
+    backends agree to float32 rounding in the render and every gradient."""
+    _numba_only(backend)
+    rng = np.random.default_rng(11)
+    n, size = 3000, 64
+    cam = RasterCamera(K=[[90.0, 0, 31.5], [0, 90.0, 31.5], [0, 0, 1]], R_cam_world=np.eye(3),
+                       t_cam_world=np.zeros(3), width=size, height=size)
+    scene = {"means": np.column_stack([rng.normal(0, 1.5, (n, 2)), rng.uniform(8, 12, n)]),
+             "quats": rng.normal(size=(n, 4)), "scales": rng.uniform(0.02, 0.2, (n, 3)),
+             "opacities": rng.uniform(0.05, 0.99, n), "colors": rng.uniform(0, 1, (n, 3))}
+    renders, grads = [], []
+    for name in ("torch", "numba"):
+        x = {k: torch.tensor(v, dtype=torch.float32, requires_grad=True) for k, v in scene.items()}
+        out = _rasterize(*_args(x), cam, backend=name)
+        g = torch.Generator().manual_seed(0)
+        w = [torch.rand(out.image.shape, generator=g), torch.rand(out.alpha.shape, generator=g)]
+        grads.append(_grads(x, (out.image, out.alpha), w))
+        renders.append(out)
+    a, b = renders
+    assert b.n_pairs > 100_000 and float(b.alpha.max()) > 0.999   # deep, saturated pixels
+    assert abs(a.n_pairs - b.n_pairs) <= 1e-4 * a.n_pairs
+    np.testing.assert_allclose(b.image.detach(), a.image.detach(), atol=2e-5)
+    np.testing.assert_allclose(b.alpha.detach(), a.alpha.detach(), atol=2e-5)
+    np.testing.assert_allclose(b.max_weight, a.max_weight, atol=2e-5)
+    for name, x, y in zip(("means", "quats", "scales", "opacities", "colors"), *grads):
+        scale = float(x.abs().max())
+        assert scale > 0
+        np.testing.assert_allclose(y, x, atol=2e-3 * scale, err_msg=name)
 
 
 def test_camera_from_views_dict():

@@ -137,7 +137,8 @@ def test_global_translation_is_piecewise_linear_and_saved():
         field.set_global_translation([0.0, 1.0], np.zeros((3, 3)))
 
 
-def test_view_sampler_matches_scipy_bilinear_per_view():
+@pytest.mark.parametrize("use_loops", [True, False])
+def test_view_sampler_matches_scipy_bilinear_per_view(use_loops):
     from scipy.ndimage import map_coordinates
 
     from vessel4d.reconstruct.registration import _ViewSampler
@@ -152,7 +153,9 @@ def test_view_sampler_matches_scipy_bilinear_per_view():
     t = np.array([[0.0, 0, 10], [0.5, -0.2, 12], [0.0, 0, 10]])
     # Points that land inside, on and beyond the borders of every view.
     points = rng.uniform(-4, 4, size=(200, 3))
-    got = _ViewSampler(K, R, t).sample(fields, points)
+    sampler = _ViewSampler(K, R, t, use_loops=use_loops)
+    assert (sampler.loops is not None) == use_loops   # numba is installed with the extra
+    got = sampler.sample(fields, points)
     for v in range(n_views):
         cam = points @ R[v].T + t[v]
         uv = cam[:, :2] / cam[:, 2:3] @ K[v, :2, :2].T + K[v, :2, 2]

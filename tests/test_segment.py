@@ -13,7 +13,7 @@ from test_segment_helpers import (gt_arrays, iou, recording_images, synthetic_tr
 from vessel4d.errors import InputError
 from vessel4d.io import read_artifact
 from vessel4d.segment import (UV_BENCHTOP, ThresholdParams, flag_flicker, occluder_mask,
-                              segment_frames, threshold_mask)
+                              segment_frames, threshold_mask, threshold_masks)
 from vessel4d.segment.report import coverage_figure, plot_coverage
 
 
@@ -107,6 +107,14 @@ def test_occluder_mask_covers_the_struts_and_nothing_far_from_them(benchtop):
     assert len(recalls) >= len(images) and min(recalls) >= 0.9, recalls
     with pytest.raises(InputError, match="occluder_contrast"):
         occluder_mask(images[0, 0], vessel, ThresholdParams())
+    # The one-pass pair is the two functions; without occluder_contrast, no occluder mask.
+    both = threshold_masks(images[0, 0], UV_BENCHTOP)
+    np.testing.assert_array_equal(both[0], threshold_mask(images[0, 0], **UV_BENCHTOP.mask_kwargs()))
+    np.testing.assert_array_equal(both[1], occluder_mask(images[0, 0], both[0], UV_BENCHTOP))
+    plain = ThresholdParams()
+    vessel, none = threshold_masks(images[0, 0], plain)
+    assert none is None
+    np.testing.assert_array_equal(vessel, threshold_mask(images[0, 0], **plain.mask_kwargs()))
 
 
 def test_segment_stage_writes_the_occluded_region_only_when_asked(benchtop, tmp_path):

@@ -239,6 +239,11 @@ def _seeded_study(tmp_path, seeds, sheet=SHEET):
 def test_validation_seeds_derive_seed_runs_of_the_reconstructed_sweep(tmp_path):
     study = _seeded_study(tmp_path, [3, 5, 8])
     assert study.seed_runs == {"synth_seed5": "synth", "synth_seed8": "synth"}
+    # A benchtop-like synthetic trial gets its seeds too; an imported one does not.
+    (tmp_path / "bench").mkdir()
+    bench = _seeded_study(tmp_path / "bench", [0, 1], SHEET + (
+        "synth_bench\tbench-terminus\t\tsynthetic\t1.0\t20\t\t\tsynth_rig\n"))
+    assert bench.seed_runs == {"synth_seed1": "synth", "synth_bench_seed1": "synth_bench"}
     # The seed runs reconstruct the base's views: nothing rendered or cropped again.
     assert study.synthetic == ["synth"] and study.front == ["synth"]
     assert study.reconstructed == ["synth", "synth_seed5", "synth_seed8"]

@@ -14,8 +14,8 @@ from vessel4d.errors import InputError
 from vessel4d.io import read_artifact, write_artifact
 from vessel4d.segment import segment_frames
 from vessel4d.synthetic.cameras import paper_rig
-from vessel4d.views import (adjust_intrinsics, camera_angle_x, crop_box, prepare_views,
-                            project_points, resize_mask, resize_region)
+from vessel4d.views import (adjust_intrinsics, camera_angle_x, crop_box, hidden_pixels,
+                            prepare_views, project_points, resize_mask, resize_region)
 
 
 @pytest.fixture(scope="session")
@@ -77,6 +77,11 @@ def test_resize_region_any_rule_matches_block_any():
     block = region.reshape(10, 4, 10, 4).any(axis=(1, 3))
     np.testing.assert_array_equal(resize_region(region, 10), block)
     assert not resize_region(np.zeros((40, 40), bool), 10).any()
+    # hidden_pixels: the same block-any at a new size, at the same size unchanged, and
+    # never a vessel pixel.
+    vessel = rng.random((10, 10)) < 0.3
+    np.testing.assert_array_equal(hidden_pixels(region, vessel), block & ~vessel)
+    np.testing.assert_array_equal(hidden_pixels(block, vessel), block & ~vessel)
 
 
 def test_occluded_region_follows_the_crop_and_resize(trial, tmp_path):

@@ -410,7 +410,10 @@ def targets_table(results: Path) -> str:
     table = pd.read_csv(results / "tables" / "seed_spread.csv")
     table = table[table["source"] == "4dgs"].set_index(["condition", "statistic"])
     t1, s3 = table[table["table"] == "Table 1"], table[table["table"] == "Table S3"]
-    conditions = list(dict.fromkeys(t1.index.get_level_values("condition")))
+    # Bulk and pulls ("n mm"); the benchtop-like trials have their own target
+    # (bench_precision_line).
+    conditions = [c for c in dict.fromkeys(t1.index.get_level_values("condition"))
+                  if c == "Bulk" or re.fullmatch(r"[0-9.]+ mm", c)]
     pulls = [c for c in conditions if c != "Bulk"]
     head = ["| measure | paper | target | ours: seed mean ± SD | met |", "|---|---|---|---|---|"]
     lines = []
@@ -480,20 +483,38 @@ LOST_SEGMENT_MM = 3.0
 
 
 def bench_precision_line(results: Path) -> str:
-    """Precision at 1 mm of the benchtop-like trials of a study (issue 18: >= 0.95)."""
+    """Precision at 1 mm of the benchtop-like trials of a study, their seed mean (issue 18:
+    >= 0.95) and their largest gap over the seeds (no lost segment in any seed).
+
+    A trial and its seed runs (``<trial>_seed<s>``, config ``validation.seeds``) are one
+    trial with several seeds; the values are listed in trial-name order.
+    """
     rows = _validation_rows(results)
     bench = rows[rows["condition"].astype(str).str.startswith("bench")
-                 & (rows["source"] == "4dgs")]
+                 & (rows["source"] == "4dgs")].sort_index()
     if bench.empty:
         return ""
-    parts = [f"`{trial}` {row['precision_1mm']:.3f}" for trial, row in bench.iterrows()]
-    met = "met" if (bench["precision_1mm"] >= 0.95).all() else "**not met**"
-    gaps = [f"`{trial}` {row['gap_max_mm']:.2f} mm" for trial, row in bench.iterrows()]
+    base = bench.index.str.replace(r"_seed\d+$", "", regex=True)
+    groups = {name: bench[base == name] for name in dict.fromkeys(base)}
+    n_seeds = sorted({len(g) for g in groups.values()})
+    seeds = (f"{n_seeds[0]} seed{'s' if n_seeds[0] > 1 else ''}" if len(n_seeds) == 1
+             else f"{n_seeds[0]}-{n_seeds[-1]} seeds")
+
+    def listed(values, fmt):
+        return "" if len(values) == 1 else " (" + ", ".join(fmt.format(v) for v in values) + ")"
+
+    parts = [f"`{name}` {g['precision_1mm'].mean():.3f}"
+             + listed(g["precision_1mm"], "{:.3f}") for name, g in groups.items()]
+    met = ("met" if all(g["precision_1mm"].mean() >= 0.95 for g in groups.values())
+           else "**not met**")
+    gaps = [f"`{name}` {g['gap_max_mm'].max():.2f} mm" + listed(g["gap_max_mm"], "{:.2f}")
+            for name, g in groups.items()]
     whole = "met" if (bench["gap_max_mm"] < LOST_SEGMENT_MM).all() else "**not met**"
-    return (f"- Precision at 1 mm of the benchtop-like trials (one seed; target >= 0.95, "
+    mean = "mean of " if n_seeds[-1] > 1 else ""
+    return (f"- Precision at 1 mm of the benchtop-like trials ({mean}{seeds}; target >= 0.95, "
             f"{met}): " + ", ".join(parts) + ".\n"
-            f"- No lost segment (the largest distance from the ground-truth surface to a "
-            f"tracked vertex at the last frame, below {LOST_SEGMENT_MM:g} mm, the paper's "
+            f"- No lost segment in any seed (the largest distance from the ground-truth surface "
+            f"to a tracked vertex at the last frame, below {LOST_SEGMENT_MM:g} mm, the paper's "
             f"largest tolerance: {whole}): " + ", ".join(gaps) + ".\n")
 
 
@@ -530,7 +551,7 @@ BLOCKS: tuple[Block, ...] = (
           stretch_noise_table),
     Block("reconstruction-targets", "results/seeds", PIPELINE_SCRIPTS + ("seed_spread",),
           targets_table),
-    Block("bench-precision", "results", PIPELINE_SCRIPTS, bench_precision_line),
+    Block("bench-precision", "results/seeds", PIPELINE_SCRIPTS, bench_precision_line),
 )
 BLOCKS_BY_NAME = {block.name: block for block in BLOCKS}
 # Generated figures copied into docs/images (results-relative source, docs target).

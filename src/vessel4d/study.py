@@ -18,8 +18,8 @@ never an artifact under ``results/``.
 
 Seed runs: a reconstruction is a chaotic optimisation, so one run is one sample of it.
 The sheet's optional ``seed`` column sets a reconstructed trial's seed; with config
-``validation.seeds: [s0, s1, ...]`` every reconstructed synthetic trial of the validation
-sweep (bulk and pull) runs with ``s0`` under its own name and once more per further seed
+``validation.seeds: [s0, s1, ...]`` every reconstructed synthetic trial (the validation
+sweep's bulk and pulls, the benchtop-like trials) runs with ``s0`` under its own name and once more per further seed
 as the derived trial ``<trial>_seed<s>``, which reconstructs the same views (nothing is
 rendered, ingested or segmented again) and is analysed and validated like its base.
 The validation tables keep the base trials (one sample per condition, as the paper);
@@ -360,13 +360,14 @@ class Study:
         if len(set(seeds)) != len(seeds):
             raise InputError(f"config validation.seeds: repeated seeds in {seeds}")
         fmt = self.trials["source_format"]
+        # Every reconstructed synthetic trial (bulk, pulls, benchtop-like): each has a
+        # ground truth to judge its seeds against.
         bases = [t for t in self.trials.index
-                 if fmt[t] == "synthetic" and self.cell(t, "session") is not None
-                 and self.condition(t) in ("bulk", "pull")]
+                 if fmt[t] == "synthetic" and self.cell(t, "session") is not None]
         if not bases:
             raise InputError(f"config validation.seeds: {self.trials_path} has no "
-                             "reconstructed synthetic bulk or pull trial (a synthetic row "
-                             "with a session) to run with several seeds")
+                             "reconstructed synthetic trial (a synthetic row with a session) "
+                             "to run with several seeds")
         rows, runs = [], {}
         for base in bases:
             own = self.cell(base, "seed")
@@ -687,8 +688,7 @@ class Study:
     @property
     def seed_sweep(self) -> list[str]:
         """The trials of the seed spread (config ``validation.seeds``): the reconstructed
-        synthetic bulk and pull trials and their seed runs, sheet order; none without
-        seed runs."""
+        synthetic trials and their seed runs, sheet order; none without seed runs."""
         if not self.seed_runs:
             return []
         bases = set(self.seed_runs.values())

@@ -26,7 +26,7 @@ from vessel4d.io import ArtifactWriter, open_artifact, read_artifact
 
 log = logging.getLogger("vessel4d")
 
-__all__ = ["adjust_intrinsics", "camera_angle_x", "crop_box", "prepare_views",
+__all__ = ["adjust_intrinsics", "camera_angle_x", "crop_box", "hidden_pixels", "prepare_views",
            "project_points", "rescale_intrinsics", "resize_image", "resize_mask", "resize_region"]
 
 # Relative tolerance on equal width and height scale factors (frames vs calibration).
@@ -144,6 +144,28 @@ def resize_region(region: np.ndarray, out_px: int) -> np.ndarray:
                       interpolation=cv2.INTER_AREA)
     # INTER_AREA sums float32 weights: a covered fraction of 1e-7 is rounding, not cover.
     return area > 1e-6
+
+
+def hidden_pixels(region: np.ndarray, vessel: np.ndarray) -> np.ndarray:
+    """The unknown pixels of one square view.
+
+    Parameters
+    ----------
+    region : ndarray, shape (h, w), bool
+        Pixels an occluder may hide, at the view's source size.
+    vessel : ndarray, shape (S, S), bool
+        The view's vessel mask at its output size.
+
+    Returns
+    -------
+    ndarray, shape (S, S), bool
+        ``region`` resized to ``S`` by any coverage (:func:`resize_region`) where its
+        size differs, without the vessel pixels (the vessel wins a pixel both claim).
+    """
+    region = np.asarray(region, dtype=bool)
+    if region.shape != vessel.shape:
+        region = resize_region(region, vessel.shape[0])
+    return region & ~vessel
 
 
 def _view_region(region, setup) -> np.ndarray:
@@ -317,10 +339,8 @@ def prepare_views(frames, masks, calibration, out, *, size_px: int = 1200,
                         w["images"][v, t] = np.where(mask[:, :, None], image, 0).astype(np.uint8)
                         w["masks"][v, t] = mask
                         if occluded is not None:
-                            hidden = _view_region(occluded[v, t], s)
-                            if s["out_px"] != cw:
-                                hidden = resize_region(hidden, s["out_px"])
-                            w["occluded"][v, t] = hidden & ~mask
+                            w["occluded"][v, t] = hidden_pixels(
+                                _view_region(occluded[v, t], s), mask)
                         bar.update(1)
     log.info("views: %d views x %d frames, %d px -> %s", n_views, n_frames, out_px, out)
     return out

@@ -62,8 +62,9 @@ class ReconstructionConfig:
         What the split boundary and the prune size are fractions of: the spread of the
         camera centres (reference 3DGS) or of the initial Gaussians (the object). The
         position learning rate always follows the cameras' spread, as the reference.
-    backend : {"torch", "gsplat"}
-        Rasteriser (gsplat needs CUDA).
+    backend : {"torch", "numba", "gsplat"}
+        Rasteriser (:func:`vessel4d.reconstruct.raster.rasterize`): numba is the CPU one
+        of ``cpu-demo``, gsplat needs CUDA.
     device : str
         Torch device.
     threads : int or None
@@ -143,9 +144,9 @@ class ReconstructionConfig:
         if self.densify_extent_from not in ("cameras", "object"):
             raise InputError(f"reconstruction config: densify_extent_from must be 'cameras' or "
                              f"'object', got {self.densify_extent_from!r}")
-        if self.backend not in ("torch", "gsplat"):
-            raise InputError(f"reconstruction config: backend must be 'torch' or 'gsplat', "
-                             f"got {self.backend!r}")
+        if self.backend not in ("torch", "numba", "gsplat"):
+            raise InputError(f"reconstruction config: backend must be 'torch', 'numba' or "
+                             f"'gsplat', got {self.backend!r}")
         if self.image_px is not None and self.image_px < 8:
             raise InputError(f"reconstruction config: image_px must be >= 8, got {self.image_px}")
         if self.frames is not None and self.frames < 2:
@@ -245,6 +246,9 @@ PRESETS: dict[str, dict] = {
         # the last frame); with it 0.0025 MPa, and the pulls are unchanged (measured).
         "global_motion": "translation",
         "threads": 1,
+        # The compiled CPU rasterizer: the torch backend's renders and gradients (to
+        # rounding), 2-2.5x its speed per view (benchmarks/render.py).
+        "backend": "numba",
         "checkpoint_every": 250,
         "densify": {"densify_from": 100, "densify_until": 1200, "densify_interval": 100,
                     "grad_threshold": 5e-5, "reset_interval": 100_000, "max_gaussians": 20_000},
@@ -257,7 +261,9 @@ PRESETS: dict[str, dict] = {
         # iteration on CPU; 15 % faster at the same accuracy (measured). A 5 mm unit of
         # the position head: with 1 mm the 5 mm pull's fast-moving beads were lost
         # (ROI R4 0.6 mm low); with 5 mm every ROI is within 0.2 mm.
-        "deformation": {"resolution": (32, 32, 32, 10), "multires": (1,),
+        # The HexPlane sampled by compiled loops (grid_sample's values and gradients to
+        # rounding; its backward dominated a fine-stage iteration on one core).
+        "deformation": {"resolution": (32, 32, 32, 10), "multires": (1,), "kernel": "numba",
                         "displacement_scale_mm": 5.0, "plane_tv_weight": 0.0,
                         "time_smoothness_weight": 0.0, "l1_time_planes_weight": 0.0},
     },

@@ -48,12 +48,13 @@ class DeformationConfig:
     time_smoothness_weight: float = 1e-2
     l1_time_planes_weight: float = 1e-4
     plane_tv_form: str = "tv"
+    kernel: str = "torch"
 
     def build(self, bounds_min: Sequence[float], bounds_max: Sequence[float]) -> "DeformationField":
         """A fresh (identity) :class:`DeformationField` over the box bounds_min..bounds_max (mm)."""
         field = HexPlaneField(bounds_min, bounds_max, resolution=self.resolution,
                               multires=self.multires, feature_dim=self.feature_dim,
-                              cumulative_time=self.cumulative_time)
+                              cumulative_time=self.cumulative_time, kernel=self.kernel)
         return DeformationField(field, net_width=self.net_width, defor_depth=self.defor_depth,
                                 deform_opacity=self.deform_opacity, deform_color=self.deform_color,
                                 displacement_scale_mm=self.displacement_scale_mm)

@@ -90,13 +90,22 @@ class HexPlaneField(nn.Module):
         holds the value of the last one fitted instead of the identity, so with
         progressively opened frames (``time_ramp``) a new frame starts at the motion
         already found rather than at rest.
+    kernel : {"torch", "numba"}
+        How a level is sampled: six ``grid_sample`` calls (any device), or compiled CPU
+        loops with the same values and gradients
+        (:func:`vessel4d.reconstruct.hexplane_numba.sample_level`; several times faster on
+        one core, where ``grid_sample``'s backward dominates a fine-stage iteration).
     """
 
     def __init__(self, bounds_min: Sequence[float], bounds_max: Sequence[float], *,
                  resolution: Sequence[int] = (64, 64, 64, 25), multires: Sequence[int] = (1, 2),
                  feature_dim: int = 32, init_range: tuple[float, float] = (0.1, 0.5),
-                 cumulative_time: bool = False) -> None:
+                 cumulative_time: bool = False, kernel: str = "torch") -> None:
         super().__init__()
+        if kernel not in ("torch", "numba"):
+            raise InputError(f"HexPlaneField: field 'kernel' must be 'torch' or 'numba', got "
+                             f"{kernel!r}")
+        self.kernel = kernel
         lo = torch.as_tensor(bounds_min, dtype=torch.float32).reshape(-1)
         hi = torch.as_tensor(bounds_max, dtype=torch.float32).reshape(-1)
         if lo.numel() != 3 or hi.numel() != 3 or not bool(torch.all(hi > lo)):
@@ -169,6 +178,12 @@ class HexPlaneField(nn.Module):
         coords = self.normalize(xyz, t)
         outputs = []
         for level in range(len(self.levels)):
+            if self.kernel == "numba":
+                from vessel4d.reconstruct.hexplane_numba import sample_level
+
+                planes = [self.plane(level, index) for index in range(len(PLANE_AXES))]
+                outputs.append(sample_level(planes, coords, PLANE_AXES))
+                continue
             product = None
             for index, (a, b) in enumerate(PLANE_AXES):
                 sample = sample_plane(self.plane(level, index), coords[:, (a, b)])
@@ -217,4 +232,5 @@ class HexPlaneField(nn.Module):
 
     def extra_repr(self) -> str:
         return (f"resolution={self.resolution}, multires={self.multires}, "
-                f"feature_dim={self.feature_dim}, cumulative_time={self.cumulative_time}")
+                f"feature_dim={self.feature_dim}, cumulative_time={self.cumulative_time}, "
+                f"kernel={self.kernel!r}")

@@ -253,7 +253,7 @@ def carve_visual_hull(masks, K, R, t, image_size, *, unknown=None, bounds_mm=Non
     # Distance (px) from every pixel to the nearest mask pixel centre: one lookup per
     # voxel and view decides whether the voxel's image touches the silhouette.
     dist = [_distance_to(masks[v]) for v in range(n_views)]
-    vessel = None
+    tests = [(dist, need)]
     if unknown is not None:
         unknown = np.asarray(unknown).astype(bool, copy=False)
         if unknown.shape != masks.shape:
@@ -262,22 +262,19 @@ def carve_visual_hull(masks, K, R, t, image_size, *, unknown=None, bounds_mm=Non
         # An unknown pixel may hide the vessel, so it carves nothing; but a voxel must
         # still be vessel in most views, or an occluder's own volume (seen as unknown
         # everywhere) would join the hull.
-        vessel = (dist, n_views // 2 + 1)
-        dist = [_distance_to(masks[v] | unknown[v]) for v in range(n_views)]
+        tests = [([_distance_to(masks[v] | unknown[v]) for v in range(n_views)], need),
+                 (dist, n_views // 2 + 1)]
     ratio = max(float(np.max(bounds[1] - bounds[0])) / voxel_mm / _COARSE_CELLS, 1.0)
     levels = math.ceil(math.log2(ratio))
     coarse_shape = np.maximum(np.ceil((bounds[1] - bounds[0]) / (voxel_mm * 2 ** levels)),
                               1).astype(np.int64)
     ijk = np.stack(np.meshgrid(*(np.arange(n) for n in coarse_shape), indexing="ij"),
                    axis=-1).reshape(-1, 3)
-    cams = (K, R, t, dist, width, height)
+    cams = (K, R, t, width, height)
     for level in range(levels, -1, -1):
         size_mm = voxel_mm * 2 ** level
         centres = bounds[0] + (ijk + 0.5) * size_mm
-        keep = _carve(centres, size_mm, cams, need, margin_px, final=level == 0)
-        if vessel is not None:
-            keep &= _carve(centres, size_mm, (K, R, t, vessel[0], width, height), vessel[1],
-                           margin_px, final=level == 0)
+        keep = _carve(centres, size_mm, cams, tests, margin_px, final=level == 0)
         ijk = ijk[keep]
         if level:
             ijk = (2 * ijk[:, None, :] + _CHILDREN[None]).reshape(-1, 3)
@@ -289,7 +286,7 @@ def carve_visual_hull(masks, K, R, t, image_size, *, unknown=None, bounds_mm=Non
     log.info("visual hull: %d voxels of %.3g mm kept (%.4g mm^3), %d on the surface, "
              "%d views (min_views %d%s)", len(ijk), voxel_mm, hull.volume_mm3,
              int(hull.surface.sum()), n_views, need,
-             "" if vessel is None else f"; unknown pixels carve nothing, vessel in {vessel[1]}")
+             "" if len(tests) == 1 else f"; unknown pixels carve nothing, vessel in {tests[1][1]}")
     return hull
 
 
@@ -411,9 +408,14 @@ def visual_hull_points(masks, K, R, t, image_size, *, images=None, unknown=None,
     return points.astype(np.float32), colors.astype(np.float32)
 
 
-def _carve(centres, size_mm, cams, need, margin_px, *, final):
-    """Which voxels (centres (M, 3), edge ``size_mm``) touch ``need`` silhouettes."""
-    K, R, t, dist, width, height = cams
+def _carve(centres, size_mm, cams, tests, margin_px, *, final):
+    """Which voxels (centres (M, 3), edge ``size_mm``) pass every test of ``tests``.
+
+    Each test ``(dist, need)`` holds per view the distance map (px) to a region and
+    the number of views whose region the voxel's image must touch; one projection
+    per voxel and view serves all the tests.
+    """
+    K, R, t, width, height = cams
     radius_mm = size_mm * math.sqrt(3.0) / 2.0
     # Coarse levels must never drop a voxel whose children would pass the final test:
     # allow for the perspective stretch of an off-axis sphere image and for a second
@@ -422,15 +424,17 @@ def _carve(centres, size_mm, cams, need, margin_px, *, final):
     keep = np.zeros(len(centres), dtype=bool)
     for start in range(0, len(centres), _BLOCK):
         block = centres[start:start + _BLOCK]
-        hits = np.zeros(len(block), dtype=np.int32)
+        hits = np.zeros((len(tests), len(block)), dtype=np.int32)
         for v in range(len(K)):
             uv, depth = _project(K[v], R[v], t[v], block)
             col, row, inside = _pixel_index(uv, depth, width, height)
             focal = max(K[v, 0, 0], K[v, 1, 1])
             with np.errstate(divide="ignore", invalid="ignore"):
                 reach = stretch * focal * radius_mm / depth + margin_px + extra_px
-            hits += inside & (dist[v][row, col] <= reach)
-        keep[start:start + len(block)] = hits >= need
+            for hit, (dist, _) in zip(hits, tests):
+                hit += inside & (dist[v][row, col] <= reach)
+        keep[start:start + len(block)] = np.all(
+            hits >= np.array([need for _, need in tests])[:, None], axis=0)
     return keep
 
 

@@ -1,10 +1,13 @@
 """Differentiable Gaussian rasterization: shared camera/output types and backend dispatch.
 
-Two backends render the same 3D Gaussians through the same pinhole camera and return
+Three backends render the same 3D Gaussians through the same pinhole camera and return
 the same :class:`RenderOutput`:
 
 - ``"torch"`` (:mod:`vessel4d.reconstruct.raster_torch`): pure PyTorch, any device,
-  plain autograd; the CPU path of the study.
+  plain autograd; the reference of the other two.
+- ``"numba"`` (:mod:`vessel4d.reconstruct.raster_numba`): the torch backend's
+  projection with its compositing and its backward as compiled loops; CPU only, the
+  study's CPU path (``cpu-demo``).
 - ``"gsplat"`` (:mod:`vessel4d.reconstruct.raster_gsplat`): ``gsplat.rasterization``
   on CUDA (extra ``vessel4d[gpu]``).
 
@@ -25,7 +28,7 @@ from vessel4d.reconstruct.raster_types import RasterCamera, RasterSettings, Rend
 
 __all__ = ["BACKENDS", "RasterCamera", "RasterSettings", "RenderOutput", "rasterize"]
 
-BACKENDS = ("torch", "gsplat")
+BACKENDS = ("torch", "numba", "gsplat")
 
 
 def _check_inputs(means, quats, scales, opacities, colors) -> None:
@@ -72,8 +75,8 @@ def rasterize(
         Activated RGB in [0, 1].
     camera : RasterCamera
         The view.
-    backend : {"torch", "gsplat"}
-        ``"gsplat"`` needs CUDA and ``pip install ".[gpu]"``.
+    backend : {"torch", "numba", "gsplat"}
+        ``"numba"`` needs CPU tensors, ``"gsplat"`` CUDA and ``pip install ".[gpu]"``.
     settings : RasterSettings, optional
         Splatting and compositing settings (default: ``RasterSettings()``).
     **overrides
@@ -90,6 +93,10 @@ def rasterize(
         from vessel4d.reconstruct.raster_torch import rasterize_torch
 
         return rasterize_torch(means, quats, scales, opacities, colors, camera, settings)
+    if backend == "numba":
+        from vessel4d.reconstruct.raster_numba import rasterize_numba
+
+        return rasterize_numba(means, quats, scales, opacities, colors, camera, settings)
     if backend == "gsplat":
         from vessel4d.reconstruct.raster_gsplat import rasterize_gsplat
 

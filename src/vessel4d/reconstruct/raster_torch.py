@@ -29,13 +29,15 @@ second forward pass in backward.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import torch
 from torch.utils.checkpoint import checkpoint
 
 from vessel4d.reconstruct.raster_types import RasterCamera, RasterSettings, RenderOutput
 
-__all__ = ["DEFAULT_MAX_PAIRS", "project_gaussians", "rasterize_torch"]
+__all__ = ["DEFAULT_MAX_PAIRS", "PreparedScene", "finish_render", "prepare_scene",
+           "project_gaussians", "rasterize_torch"]
 
 # ~0.2 kB of peak memory per candidate pair (~1.5 GB); beyond, row bands + checkpointing.
 DEFAULT_MAX_PAIRS = 8_000_000
@@ -357,50 +359,102 @@ def rasterize_torch(
     RenderOutput
         ``image`` and ``alpha`` in ``colors.dtype``, ``depth`` in ``means.dtype``.
     """
-    background, eps2d, near_mm = settings.background, settings.eps2d, settings.near_mm
-    alpha_min, alpha_max = settings.alpha_min, settings.alpha_max
-    transmittance_min = settings.transmittance_min
+    scene = prepare_scene(means, quats, scales, opacities, colors, camera, settings)
+    u0, v0, nu, nv = scene.boxes
     width, height = camera.width, camera.height
-    device, out_dtype = means.device, colors.dtype
-    proj = project_gaussians(means, quats, scales, camera, eps2d=eps2d, near_mm=near_mm)
-    means2d = proj["means2d"]
-    visible, u0, v0, nu, nv, radii = _footprints(
-        means2d, proj["cov2d"], opacities, proj["in_front"], width, height, alpha_min)
+    log_t_min = math.log(settings.transmittance_min)
     with torch.no_grad():
-        idx = torch.nonzero(visible).squeeze(1)
-        order = idx[torch.argsort(proj["depth"].detach()[idx], stable=True)]
-        u0, v0, nu, nv = u0[order], v0[order], nu[order], nv[order]
         bands = _row_bands(v0, nv, nu, height, max_pairs) if int((nu * nv).sum()) > max_pairs \
             else [(0, height)]
-    log_t_min = math.log(transmittance_min)
-    features = torch.cat([means2d, proj["conic"], opacities[:, None], colors,
-                          proj["depth"][:, None]], dim=1).index_select(0, order).T.contiguous()
 
     def band(lo, hi):
         def run(feats):
-            return _composite(feats, u0, v0, nu, nv, lo, hi, width, alpha_min, alpha_max, log_t_min)
+            return _composite(feats, u0, v0, nu, nv, lo, hi, width, settings.alpha_min,
+                              settings.alpha_max, log_t_min)
         if len(bands) > 1 and torch.is_grad_enabled():
-            return checkpoint(run, features, use_reentrant=False)
-        return run(features)
+            return checkpoint(run, scene.features, use_reentrant=False)
+        return run(scene.features)
 
     parts = [band(lo, hi) for lo, hi in bands]
     rgb, alpha, zsum = ((torch.cat([p[k] for p in parts]) if len(parts) > 1 else parts[0][k])
                         for k in range(3))
     n_pairs = sum(int(p[3]) for p in parts)
-    # Per visible Gaussian (depth order) the largest weight over the bands, then per input.
-    max_weight = torch.zeros(means.shape[0], dtype=torch.float64, device=device)
-    if len(order):
-        max_weight[order] = torch.stack([p[4] for p in parts]).amax(0).detach()
-    bg = torch.as_tensor(background, dtype=out_dtype, device=device)
+    # Per visible Gaussian (depth order) the largest weight over the bands.
+    max_weight = torch.stack([p[4] for p in parts]).amax(0).detach() if len(scene.order) else None
+    return finish_render(scene, rgb, alpha, zsum, n_pairs, max_weight, camera, settings)
+
+
+@dataclass(frozen=True)
+class PreparedScene:
+    """One view's projected, culled and depth-ordered Gaussians (shared by the CPU backends).
+
+    Attributes
+    ----------
+    features : Tensor, shape (10, M)
+        Per visible Gaussian, front to back: ``means2d`` (2, px), ``conic`` (3, px^-2),
+        ``opacity``, ``rgb`` (3) and camera ``z`` (mm); differentiable.
+    boxes : tuple of 4 Tensor, shape (M,), int64
+        ``u0, v0, nu, nv``: origin and size of each one's alpha >= alpha_min pixel box.
+    order : Tensor, shape (M,), int64
+        Input index of each visible Gaussian.
+    means2d : Tensor, shape (N, 2)
+        Projected centres of every input Gaussian (px).
+    radii : Tensor, shape (N,), int32
+        Footprint radii (px), 0 where culled.
+    n_inputs : int
+        N.
+    out_dtype : torch.dtype
+        The colours' dtype, that of the rendered image and alpha.
+    """
+
+    features: torch.Tensor
+    boxes: tuple
+    order: torch.Tensor
+    means2d: torch.Tensor
+    radii: torch.Tensor
+    n_inputs: int
+    out_dtype: torch.dtype
+
+
+def prepare_scene(means, quats, scales, opacities, colors, camera: RasterCamera,
+                  settings: RasterSettings) -> PreparedScene:
+    """Project, cull and depth-order the Gaussians of one view (steps 1-3 of the module)."""
+    width, height = camera.width, camera.height
+    proj = project_gaussians(means, quats, scales, camera, eps2d=settings.eps2d,
+                             near_mm=settings.near_mm)
+    means2d = proj["means2d"]
+    visible, u0, v0, nu, nv, radii = _footprints(
+        means2d, proj["cov2d"], opacities, proj["in_front"], width, height, settings.alpha_min)
+    with torch.no_grad():
+        idx = torch.nonzero(visible).squeeze(1)
+        order = idx[torch.argsort(proj["depth"].detach()[idx], stable=True)]
+    features = torch.cat([means2d, proj["conic"], opacities[:, None], colors,
+                          proj["depth"][:, None]], dim=1).index_select(0, order).T.contiguous()
+    return PreparedScene(features, (u0[order], v0[order], nu[order], nv[order]), order,
+                         means2d, radii, int(means.shape[0]), colors.dtype)
+
+
+def finish_render(scene: PreparedScene, rgb, alpha, zsum, n_pairs: int, max_weight,
+                  camera: RasterCamera, settings: RasterSettings) -> RenderOutput:
+    """The RenderOutput of composited sums: ``rgb`` (H*W, 3) and ``zsum`` (H*W,) in the
+    features' dtype, ``alpha`` (H*W,) float64 and ``max_weight`` (M,) per visible Gaussian
+    in depth order (None when none is visible)."""
+    width, height = camera.width, camera.height
+    means2d = scene.means2d
+    out_dtype = scene.out_dtype
+    weights = torch.zeros(scene.n_inputs, dtype=torch.float64, device=means2d.device)
+    if max_weight is not None:
+        weights[scene.order] = max_weight
+    bg = torch.as_tensor(settings.background, dtype=out_dtype, device=means2d.device)
     alpha_out = alpha.to(out_dtype)
     image = rgb.to(out_dtype) + (1.0 - alpha_out)[:, None] * bg
     depth = zsum.to(torch.float64) / alpha.clamp_min(1e-10)
     return RenderOutput(
         image=image.to(out_dtype).reshape(height, width, 3),
         alpha=alpha_out.reshape(height, width),
-        depth=depth.to(means.dtype).reshape(height, width),
+        depth=depth.to(means2d.dtype).reshape(height, width),
         means2d=means2d,
-        radii=radii,
+        radii=scene.radii,
         n_pairs=n_pairs,
-        max_weight=max_weight,
+        max_weight=weights,
     )

@@ -34,6 +34,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from vessel4d.errors import InputError
+from vessel4d.reconstruct.jit import compiled, numba_available
 
 
 def signed_distance_px(mask: np.ndarray) -> np.ndarray:
@@ -53,20 +54,49 @@ def signed_distance_px(mask: np.ndarray) -> np.ndarray:
     return outside - inside
 
 
+@compiled
+def _sample_loops(fields, points, R, t, K):
+    """:meth:`_ViewSampler.sample` as loops (compiled by numba)."""
+    n_views, height, width = fields.shape
+    out = np.empty((n_views, points.shape[0]))
+    for v in range(n_views):
+        for i in range(points.shape[0]):
+            x, y, z = points[i, 0], points[i, 1], points[i, 2]
+            cx = R[v, 0, 0] * x + R[v, 0, 1] * y + R[v, 0, 2] * z + t[v, 0]
+            cy = R[v, 1, 0] * x + R[v, 1, 1] * y + R[v, 1, 2] * z + t[v, 1]
+            cz = R[v, 2, 0] * x + R[v, 2, 1] * y + R[v, 2, 2] * z + t[v, 2]
+            a, b = cx / cz, cy / cz
+            u = min(max(K[v, 0, 0] * a + K[v, 0, 1] * b + K[v, 0, 2], 0.0), width - 1.0)
+            w = min(max(K[v, 1, 0] * a + K[v, 1, 1] * b + K[v, 1, 2], 0.0), height - 1.0)
+            u0 = min(int(np.floor(u)), width - 2)
+            w0 = min(int(np.floor(w)), height - 2)
+            fu, fw = u - u0, w - w0
+            top = fields[v, w0, u0] * (1 - fu) + fields[v, w0, u0 + 1] * fu
+            bottom = fields[v, w0 + 1, u0] * (1 - fu) + fields[v, w0 + 1, u0 + 1] * fu
+            out[v, i] = top * (1 - fw) + bottom * fw
+    return out
+
+
 class _ViewSampler:
     """Projects points into every view at once and samples (V, H, W) fields there."""
 
-    def __init__(self, K, R, t):
-        self.R = np.asarray(R, dtype=np.float64)
-        self.t = np.asarray(t, dtype=np.float64)
-        K = np.asarray(K, dtype=np.float64)
-        self.focal = K[:, :2, :2]
-        self.centre = K[:, :2, 2]
+    def __init__(self, K, R, t, *, use_loops: bool = True):
+        self.R = np.ascontiguousarray(R, dtype=np.float64)
+        self.t = np.ascontiguousarray(t, dtype=np.float64)
+        self.K = np.ascontiguousarray(K, dtype=np.float64)
+        self.focal = self.K[:, :2, :2]
+        self.centre = self.K[:, :2, 2]
+        # Compiled, the loops are several times faster than the array code; as Python
+        # they would be far slower, so without numba the array code runs.
+        self.loops = _sample_loops if use_loops and numba_available() else None
 
     def sample(self, fields: np.ndarray, points: np.ndarray) -> np.ndarray:
         """Bilinear samples (V, M) of ``fields`` (V, H, W) at the projections of
         ``points`` (M, 3), clamped at the border (a point leaving the image keeps the
         edge distance), as ``map_coordinates(order=1, mode="nearest")`` per view."""
+        if self.loops is not None:
+            return self.loops(fields, np.ascontiguousarray(points, dtype=np.float64),
+                              self.R, self.t, self.K)
         n_views, height, width = fields.shape
         # matmul, not einsum: einsum's generic loop is ~15x slower here.
         cam = points @ self.R.transpose(0, 2, 1) + self.t[:, None, :]

@@ -23,7 +23,7 @@ from vessel4d.graph.filtering import FilterSettings
 from vessel4d.io import read_artifact, write_artifact
 from vessel4d.io.tables import write_table
 from vessel4d.reconstruct.config import preset_config
-from vessel4d.views import adjust_intrinsics, resize_image, resize_mask, resize_region
+from vessel4d.views import adjust_intrinsics, hidden_pixels, resize_image, resize_mask
 
 log = logging.getLogger("vessel4d")
 
@@ -50,8 +50,8 @@ def load_training_views(views: Mapping[str, np.ndarray], *, image_px: int | None
                         frames: np.ndarray):
     """TrainingViews from a read ``views`` artifact, resized to ``image_px`` (exact K).
 
-    The ``occluded`` region, when the views have one, is resized conservatively
-    (:func:`~vessel4d.views.resize_region`) and never covers a vessel pixel.
+    The ``occluded`` region, when the views have one, is resized conservatively and
+    never covers a vessel pixel (:func:`~vessel4d.views.hidden_pixels`).
     """
     from vessel4d.reconstruct.raster import RasterCamera
     from vessel4d.reconstruct.train import TrainingViews
@@ -76,8 +76,7 @@ def load_training_views(views: Mapping[str, np.ndarray], *, image_px: int | None
             out_images[v, f] = image / 255.0
             out_masks[v, f] = mask
             if occluded is not None:
-                hidden = occluded[v, f] if size == width else resize_region(occluded[v, f], size)
-                out_occluded[v, f] = hidden & ~mask
+                out_occluded[v, f] = hidden_pixels(occluded[v, f], mask)
         K = adjust_intrinsics(views["K"][v], (0, 0, width, height), size)
         cameras.append(RasterCamera(K=K, R_cam_world=views["R_cam_world"][v],
                                     t_cam_world=views["t_cam_world"][v], width=size, height=size))
@@ -104,9 +103,9 @@ def render_training_views(model, deformation, data, config, *, keep_renders=True
         Images in [0, 1] from ``config.backend`` (None without ``keep_renders``).
     visibility : ndarray, shape (N,), float64
         Each Gaussian's largest compositing weight ``alpha T`` over every pixel of every
-        training view and time (0: no training pixel sees it). From the ``torch``
-        rasterizer, which reports it; a backend that does not (gsplat) is rendered a
-        second time with it.
+        training view and time (0: no training pixel sees it). From the ``torch`` or
+        ``numba`` rasterizer, which report it; a backend that does not (gsplat) is
+        rendered a second time with the torch one.
     """
     import dataclasses
 

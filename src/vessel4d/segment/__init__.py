@@ -20,6 +20,7 @@ _LAZY_EXPORTS = {
     "occluder_mask": "vessel4d.segment.threshold",
     "segment_frames": "vessel4d.segment.stage",
     "threshold_mask": "vessel4d.segment.threshold",
+    "threshold_masks": "vessel4d.segment.threshold",
     "write_coverage_csv": "vessel4d.segment.coverage",
 }
 

@@ -16,8 +16,7 @@ from tqdm import tqdm
 from vessel4d.errors import InputError
 from vessel4d.io import ArtifactWriter, open_artifact
 from vessel4d.segment.coverage import DEFAULT_FLICKER_THRESHOLD, flag_flicker, write_coverage_csv
-from vessel4d.segment.threshold import (THRESHOLD_PRESETS, ThresholdParams, occluder_mask,
-                                        threshold_mask)
+from vessel4d.segment.threshold import THRESHOLD_PRESETS, ThresholdParams, threshold_masks
 
 log = logging.getLogger("vessel4d")
 
@@ -130,12 +129,10 @@ def segment_frames(frames, out, *, backend: str = "threshold",
                 for v in range(n_views):
                     if backend == "threshold":
                         for t in range(n_frames):
-                            image = images[v, t]
-                            mask = threshold_mask(image, **tparams.mask_kwargs())
+                            mask, occluded = threshold_masks(images[v, t], tparams)
                             w["masks"][v, t] = mask
                             coverage[v, t] = mask.mean()
                             if with_occluders:
-                                occluded = occluder_mask(image, mask, tparams)
                                 w["occluded"][v, t] = occluded
                                 hidden[v, t] = occluded.mean()
                             bar.update(1)

@@ -25,7 +25,7 @@ import numpy as np
 from vessel4d.errors import InputError
 
 __all__ = ["THRESHOLD_PRESETS", "ThresholdParams", "UV_BENCHTOP", "occluder_mask",
-           "threshold_mask"]
+           "threshold_mask", "threshold_masks"]
 
 
 @dataclass(frozen=True)
@@ -197,22 +197,7 @@ open_radius_px, close_radius_px, min_component_fraction
                         rim_percentile=rim_percentile, fraction=fraction,
                         open_radius_px=open_radius_px, close_radius_px=close_radius_px,
                         min_component_fraction=min_component_fraction)
-    contrast = _contrast(image, p)
-    seed = contrast > p.seed_contrast
-    if not seed.any():
-        return np.zeros(contrast.shape, dtype=bool)
-    # Eroding drops the seed's own fringe, whose partial coverage would bias the
-    # rim level low; a seed too thin to survive erosion is used as it is.
-    core = cv2.erode(seed.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
-    if not core.any():
-        core = seed
-    rim_level = float(np.percentile(contrast[core], p.rim_percentile))
-    mask = (contrast >= p.fraction * rim_level).astype(np.uint8)
-    if p.open_radius_px:
-        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, _disk(int(p.open_radius_px)))
-    if p.close_radius_px:
-        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, _disk(int(p.close_radius_px)))
-    return _large_components(mask, p.min_component_fraction)
+    return _vessel_from_contrast(_contrast(image, p), p)
 
 
 def occluder_mask(image: np.ndarray, vessel: np.ndarray, params: ThresholdParams) -> np.ndarray:
@@ -240,7 +225,57 @@ def occluder_mask(image: np.ndarray, vessel: np.ndarray, params: ThresholdParams
     if params.occluder_contrast is None:
         raise InputError("occluder_mask needs the threshold parameter 'occluder_contrast' "
                          "(None disables the occluder mask)")
+    return _occluded_from_contrast(_contrast(image, params), vessel, params)
+
+
+def threshold_masks(image: np.ndarray, params: ThresholdParams
+                    ) -> tuple[np.ndarray, np.ndarray | None]:
+    """Vessel mask and, when ``params.occluder_contrast`` is set, occluder mask of one image.
+
+    The same as :func:`threshold_mask` (``**params.mask_kwargs()``) and
+    :func:`occluder_mask`, with the blurred score computed once for both.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W, 3), uint8
+        RGB image.
+    params : ThresholdParams
+
+    Returns
+    -------
+    vessel : ndarray, shape (H, W), bool
+    occluded : ndarray, shape (H, W), bool, or None
+        None when ``params.occluder_contrast`` is None.
+    """
     contrast = _contrast(image, params)
+    vessel = _vessel_from_contrast(contrast, params)
+    if params.occluder_contrast is None:
+        return vessel, None
+    return vessel, _occluded_from_contrast(contrast, vessel, params)
+
+
+def _vessel_from_contrast(contrast: np.ndarray, p: ThresholdParams) -> np.ndarray:
+    """:func:`threshold_mask` on a precomputed :func:`_contrast` (H, W)."""
+    seed = contrast > p.seed_contrast
+    if not seed.any():
+        return np.zeros(contrast.shape, dtype=bool)
+    # Eroding drops the seed's own fringe, whose partial coverage would bias the
+    # rim level low; a seed too thin to survive erosion is used as it is.
+    core = cv2.erode(seed.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    if not core.any():
+        core = seed
+    rim_level = float(np.percentile(contrast[core], p.rim_percentile))
+    mask = (contrast >= p.fraction * rim_level).astype(np.uint8)
+    if p.open_radius_px:
+        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, _disk(int(p.open_radius_px)))
+    if p.close_radius_px:
+        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, _disk(int(p.close_radius_px)))
+    return _large_components(mask, p.min_component_fraction)
+
+
+def _occluded_from_contrast(contrast: np.ndarray, vessel: np.ndarray,
+                            params: ThresholdParams) -> np.ndarray:
+    """:func:`occluder_mask` on a precomputed :func:`_contrast` (H, W)."""
     vessel = np.asarray(vessel, dtype=bool)
     if vessel.shape != contrast.shape:
         raise InputError(f"occluder_mask: vessel mask of shape {vessel.shape} for an image of "
