@@ -309,6 +309,14 @@ def test_numba_kernel_equals_grid_sample_in_values_and_gradients(cumulative):
     field = fields["numba"]
     x = xyz[:8].clone().requires_grad_()
     assert torch.autograd.gradcheck(lambda p: field(p, 0.3), (x,), eps=1e-6, atol=1e-7)
+    # A NaN point samples NaN in the loops (which never index outside a plane for it);
+    # grid_sample's border clamp maps it to a finite position instead. Others unchanged.
+    bad = xyz[:3].clone()
+    bad[1, 0] = float("nan")
+    with torch.no_grad():
+        got, ref = fields["numba"](bad, 0.3), fields["torch"](bad, 0.3)
+    assert torch.isnan(got).any(dim=1).tolist() == [False, True, False]
+    torch.testing.assert_close(got[[0, 2]], ref[[0, 2]], rtol=1e-10, atol=1e-12)
     with pytest.raises(InputError, match="kernel"):
         small_field(kernel="opencl")
 

@@ -163,3 +163,7 @@ def test_view_sampler_matches_scipy_bilinear_per_view(use_loops):
         np.testing.assert_allclose(got[v], expected, atol=1e-12)
         outside = (uv[:, 0] < 0) | (uv[:, 0] > width - 1) | (uv[:, 1] < 0) | (uv[:, 1] > height - 1)
         assert outside.any() and (~outside).any()
+    # A NaN point samples NaN in every view, as the numpy path does.
+    points[5] = np.nan
+    got = sampler.sample(fields, points)
+    assert np.isnan(got[:, 5]).all() and not np.isnan(np.delete(got, 5, axis=1)).any()

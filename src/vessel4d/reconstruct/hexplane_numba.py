@@ -23,9 +23,15 @@ __all__ = ["sample_level"]
 
 @compiled
 def _cell(u, size):
-    """Grid position of a normalised coordinate: (lower cell, fraction, d position/du)."""
+    """Grid position of a normalised coordinate: (lower cell, fraction, d position/du).
+
+    A NaN coordinate gives cell 0 and a NaN fraction: a NaN sample (grid_sample's border
+    clamp gives a finite one), never an index outside the plane (the loops do not
+    bounds-check)."""
     x = (u + 1.0) * 0.5 * (size - 1)
     slope = 0.5 * (size - 1)
+    if x != x:
+        return 0, x, 0.0
     if x <= 0.0:
         x, slope = 0.0, 0.0
     elif x >= size - 1:

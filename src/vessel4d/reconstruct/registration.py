@@ -66,8 +66,13 @@ def _sample_loops(fields, points, R, t, K):
             cy = R[v, 1, 0] * x + R[v, 1, 1] * y + R[v, 1, 2] * z + t[v, 1]
             cz = R[v, 2, 0] * x + R[v, 2, 1] * y + R[v, 2, 2] * z + t[v, 2]
             a, b = cx / cz, cy / cz
-            u = min(max(K[v, 0, 0] * a + K[v, 0, 1] * b + K[v, 0, 2], 0.0), width - 1.0)
-            w = min(max(K[v, 1, 0] * a + K[v, 1, 1] * b + K[v, 1, 2], 0.0), height - 1.0)
+            u = K[v, 0, 0] * a + K[v, 0, 1] * b + K[v, 0, 2]
+            w = K[v, 1, 0] * a + K[v, 1, 1] * b + K[v, 1, 2]
+            if u != u or w != w:       # NaN: no index from it (the loops do not bounds-check)
+                out[v, i] = np.nan
+                continue
+            u = min(max(u, 0.0), width - 1.0)
+            w = min(max(w, 0.0), height - 1.0)
             u0 = min(int(np.floor(u)), width - 2)
             w0 = min(int(np.floor(w)), height - 2)
             fu, fw = u - u0, w - w0
