@@ -288,6 +288,59 @@ def test_regional_bars_png_and_determinism(tmp_path):
     assert 250 < w < 700 and 150 < h < 400
 
 
+def test_regional_bars_pair_each_reference_with_its_group_in_one_colour(tmp_path, monkeypatch):
+    """Issue 19: GT and ours of the same pull share a hue (GT hatched and outlined, just
+    left of ours), pairs stand apart, the legend names each hue once and each style once,
+    and per-bar numbers are dropped when they would crowd the figure."""
+    import matplotlib.colors
+    import matplotlib.figure
+
+    drawn = []
+    original = matplotlib.figure.Figure.savefig
+
+    def spy(fig, *args, **kwargs):
+        ax = fig.axes[0]
+        drawn.append({"bars": [(p.get_x() + p.get_width() / 2, p.get_height(), p.get_hatch(),
+                                matplotlib.colors.to_hex(p.get_facecolor()),
+                                matplotlib.colors.to_hex(p.get_edgecolor()))
+                               for p in ax.patches],
+                      "legend": [t.get_text() for t in ax.get_legend().get_texts()],
+                      "texts": len(ax.texts)})
+        return original(fig, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", spy)
+    rois = ["R1", "R2"]
+    ours = {"1 mm": [1.0, 0.5], "3 mm": [3.1, 1.4]}
+    truth = {"1 mm": [1.05, 0.6], "3 mm": [3.0, 1.5]}
+    plot_regional_bars(rois, ours, tmp_path / "r.png", quantity="d", unit="mm", title="t",
+                       references=truth, measured_label="ours", dpi=DPI)
+    got = drawn[-1]
+    assert got["legend"] == ["1 mm", "3 mm", "GT", "ours"]
+    bars = sorted(got["bars"])                       # by x: R1's four, then R2's
+    assert [round(b[1], 6) for b in bars] == [1.05, 1.0, 3.0, 3.1, 0.6, 0.5, 1.5, 1.4]
+    for k in range(0, 8, 2):
+        (x_ref, _, hatch, face_ref, edge_ref), (x_ours, _, solid_hatch, face, _) = bars[k:k + 2]
+        assert hatch == "////" and not solid_hatch and face_ref == "#ffffff"
+        assert edge_ref == face and x_ref < x_ours      # the pair's one hue; GT left
+    assert bars[1][3] != bars[3][3]                     # the two pulls differ in hue
+    within, between = bars[1][0] - bars[0][0], bars[2][0] - bars[1][0]
+    assert between == pytest.approx(within * 4 / 3)     # a third of a bar between pairs
+    assert got["texts"] == 8                            # 8 bars: each labelled
+    many = {f"{m} mm": np.arange(5.0) + m for m in range(1, 6)}
+    plot_regional_bars([f"R{i}" for i in range(1, 6)], many, tmp_path / "m.png", quantity="d",
+                       unit="mm", title="t", references=many, dpi=DPI)
+    assert drawn[-1]["texts"] == 0 and len(drawn[-1]["bars"]) == 50
+    plot_regional_bars(rois, ours, tmp_path / "m.png", quantity="d", unit="mm", title="t",
+                       value_labels=False, dpi=DPI)
+    assert drawn[-1]["texts"] == 0 and drawn[-1]["legend"] == ["1 mm", "3 mm"]
+    with pytest.raises(ValueError, match=r"references \['2 mm'\] name no group"):
+        plot_regional_bars(rois, ours, tmp_path / "x.png", quantity="d", unit="mm", title="t",
+                           references={"2 mm": [1.0, 2.0]})
+    with pytest.raises(ValueError, match=r"reference '1 mm' must have one value per ROI"):
+        plot_regional_bars(rois, ours, tmp_path / "x.png", quantity="d", unit="mm", title="t",
+                           references={"1 mm": [1.0]})
+
+
 def test_regional_bars_reject_length_mismatch(tmp_path):
     with pytest.raises(ValueError, match=r"shape \(3,\)"):
         plot_regional_bars(["R1", "R2", "R3"], {"cervical": [1.0, 2.0]}, tmp_path / "r.png",

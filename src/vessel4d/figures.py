@@ -710,6 +710,8 @@ def plot_stress_histogram(values_mpa, path, *, title: str, synthetic: bool = Tru
 
 
 def plot_regional_bars(rois, groups, path, *, quantity: str, unit: str, title: str,
+                       references=None, reference_label: str = "GT",
+                       measured_label: str = "ours", value_labels: bool | None = None,
                        intervals=None, trials=None, synthetic: bool = True,
                        dpi: int = DPI) -> None:
     """Grouped bars of a regional summary: one cluster per ROI, one bar per group.
@@ -719,17 +721,27 @@ def plot_regional_bars(rois, groups, path, *, quantity: str, unit: str, title: s
     rois : sequence of str, length R
         ROI names on the x axis (e.g. ``["R1", ..., "R5"]``).
     groups : mapping of str to array_like, shape (R,)
-        Legend label -> one value per ROI (e.g. ``{"GT 3 mm": ..., "Ours 3 mm":
-        ...}``), in ``unit``; drawn in mapping order. NaN shows ``n/a``.
+        Legend label -> one value per ROI (e.g. ``{"3 mm": ..., "5 mm": ...}``), in
+        ``unit``; drawn in mapping order, a colour each. NaN shows ``n/a``.
     path : path-like
         PNG to write.
     quantity : str
         Name for the y label.
     unit : str
     title : str
+    references : mapping of str to array_like, shape (R,), optional
+        Group label -> the reference values (e.g. the ground truth) of that group, drawn
+        as an outlined, hatched bar of the group's colour just left of its solid bar, so
+        that each pair reads as one colour; the legend then names the colours once and
+        the two styles by ``reference_label`` and ``measured_label``.
+    reference_label, measured_label : str
+        Legend names of the hatched and the solid style (with ``references``).
+    value_labels : bool, optional
+        Print each bar's value above it. Default: only while the figure has at most 12
+        bars (more overlap at a readable size; the tables carry the numbers).
     intervals : mapping of str to array_like, shape (R, 2), optional
-        Group label -> (low, high) per ROI, drawn as error bars (e.g. the 95 % CI of a
-        mean over trials; NaN rows draw none). Bar labels then sit above the bar.
+        Group label -> (low, high) per ROI, drawn as error bars on the solid bar (e.g.
+        the 95 % CI of a mean over trials, or the seed spread; NaN rows draw none).
     trials : mapping of str to mapping of str to array_like, shape (R,), optional
         Group label -> {replicate: values per ROI} of the single trials behind a bar,
         drawn as dots; dots of the same replicate in neighbouring groups are joined
@@ -742,24 +754,47 @@ def plot_regional_bars(rois, groups, path, *, quantity: str, unit: str, title: s
     Raises
     ------
     ValueError
-        (:class:`~vessel4d.errors.InputError`) if there are no ROIs or groups, or a
-        group's length is not R.
+        (:class:`~vessel4d.errors.InputError`) if there are no ROIs or groups, a group's
+        or reference's length is not R, or a reference names no group.
     """
+    from matplotlib.patches import Patch
+
     rois = [str(r) for r in rois]
     R = len(rois)
     if R == 0:
         raise InputError("rois must not be empty")
     if not isinstance(groups, Mapping) or len(groups) == 0:
         raise InputError("groups must be a non-empty mapping label -> (R,) values")
-    data = {}
-    for label, vals in groups.items():
+
+    def per_roi(label, vals, what):
         arr = np.asarray(vals, dtype=np.float64)
         if arr.shape != (R,):
-            raise InputError(f"group {label!r} must have one value per ROI, shape ({R},), "
+            raise InputError(f"{what} {label!r} must have one value per ROI, shape ({R},), "
                              f"got {arr.shape}")
-        data[str(label)] = arr
+        return arr
+
+    data = {str(label): per_roi(label, vals, "group") for label, vals in groups.items()}
+    refs = {str(label): per_roi(label, vals, "reference")
+            for label, vals in (references or {}).items()}
+    if set(refs) - set(data):
+        raise InputError(f"references {sorted(set(refs) - set(data))} name no group; "
+                         f"groups: {list(data)}")
+    # One bar series per (group, reference?) in drawing order: the reference first.
+    series = [(label, arr, g, is_ref) for g, label in enumerate(data)
+              for is_ref, arr in ((True, refs.get(label)), (False, data[label]))
+              if arr is not None]
+    S = len(series)
     G = len(data)
-    width = 0.8 / G
+    # Slot centres within an ROI's cluster (0.8 wide); with references a gap of a third
+    # of a bar sets each pair apart.
+    gap = 1.0 / 3.0 if refs else 0.0
+    slots, at, previous = [], 0.0, None
+    for label, _, g, _ in series:
+        at += gap if previous is not None and g != previous else 0.0
+        slots.append(at)
+        at, previous = at + 1.0, g
+    width = 0.8 / at
+    slots = (np.asarray(slots) + 0.5 - at / 2) * width
     spans = {label: np.asarray(intervals.get(label, np.full((R, 2), np.nan)), np.float64)
              for label in data} if intervals else {}
     if any(v.shape != (R, 2) for v in spans.values()):
@@ -768,38 +803,48 @@ def plot_regional_bars(rois, groups, path, *, quantity: str, unit: str, title: s
             for label in data} if trials else {}
     if any(v.shape != (R,) for d in dots.values() for v in d.values()):
         raise InputError(f"trial values must have one value per ROI, shape ({R},)")
+    show_values = (R * S <= 12) if value_labels is None else bool(value_labels)
     # Labels are turned upright when a bar is too narrow for a horizontal number.
-    figw = min(_PAGE_WIDTH_IN, max(3.5, 0.45 * R * G + 1.2))
-    vertical = (figw - 1.0) / (R * G) < 0.42
-    allv = np.concatenate(list(data.values()) + [v.ravel() for v in spans.values()]
+    figw = min(_PAGE_WIDTH_IN, max(3.5, 0.45 * R * S + 1.2))
+    vertical = (figw - 1.0) / (R * S) < 0.42
+    allv = np.concatenate([arr for _, arr, _, _ in series] + [v.ravel() for v in spans.values()]
                           + [v for d in dots.values() for v in d.values()])
     finite = allv[np.isfinite(allv)]
     hi = max(float(finite.max()), 0.0) if finite.size else 1.0
     lo = min(float(finite.min()), 0.0) if finite.size else 0.0
     span = (hi - lo) if hi > lo else 1.0
-    headroom = 0.28 if vertical else 0.14
+    headroom = (0.28 if vertical else 0.14) if show_values else 0.06
     plt = pyplot()
     with plt.rc_context(RC_PARAMS):
         fig, ax = plt.subplots(figsize=(figw, 3.0), dpi=dpi, layout="constrained")
         try:
             x = np.arange(R)
-            offsets = {label: x + (g - (G - 1) / 2) * width for g, label in enumerate(data)}
-            for g, (label, arr) in enumerate(data.items()):
-                bars = ax.bar(offsets[label], np.nan_to_num(arr, nan=0.0),
-                              width * 0.95, label=label, color=f"C{g % 10}")
-                if label not in spans:
-                    ax.bar_label(bars, labels=[_num(v) for v in arr], padding=2, fontsize=8,
-                                 rotation=90 if vertical else 0)
+            offsets = {}
+            for s_index, (label, arr, g, is_ref) in enumerate(series):
+                where = x + slots[s_index]
+                hue = f"C{g % 10}"
+                style = (dict(facecolor="white", edgecolor=hue, hatch="////", linewidth=1.0)
+                         if is_ref else dict(color=hue))
+                bars = ax.bar(where, np.nan_to_num(arr, nan=0.0), width * 0.9, **style)
+                if is_ref:
+                    if show_values:
+                        ax.bar_label(bars, labels=[_num(v) for v in arr], padding=2,
+                                     fontsize=7, rotation=90 if vertical else 0)
                     continue
-                low, high = spans[label][:, 0], spans[label][:, 1]
-                ok = np.isfinite(low) & np.isfinite(high)
-                ax.errorbar(offsets[label][ok], arr[ok], yerr=[arr[ok] - low[ok], high[ok] - arr[ok]],
-                            fmt="none", ecolor="0.15", elinewidth=0.8, capsize=2.5)
-                top = np.where(ok, np.fmax(high, arr), arr)
-                for xi, yi, v in zip(offsets[label], np.nan_to_num(top, nan=0.0), arr):
-                    ax.annotate(_num(v), (xi, yi), xytext=(0, 2), textcoords="offset points",
-                                ha="center", va="bottom", fontsize=8,
-                                rotation=90 if vertical else 0)
+                offsets[label] = where
+                ok = np.zeros(R, bool)
+                top = arr
+                if label in spans:
+                    low, high = spans[label][:, 0], spans[label][:, 1]
+                    ok = np.isfinite(low) & np.isfinite(high)
+                    ax.errorbar(where[ok], arr[ok], yerr=[arr[ok] - low[ok], high[ok] - arr[ok]],
+                                fmt="none", ecolor="0.15", elinewidth=0.8, capsize=2.5)
+                    top = np.where(ok, np.fmax(high, arr), arr)
+                if show_values:
+                    for xi, yi, v in zip(where, np.nan_to_num(top, nan=0.0), arr):
+                        ax.annotate(_num(v), (xi, yi), xytext=(0, 2), textcoords="offset points",
+                                    ha="center", va="bottom", fontsize=7,
+                                    rotation=90 if vertical else 0)
             labels = list(data)
             for g, label in enumerate(labels):
                 for replicate, values in dots.get(label, {}).items():
@@ -815,9 +860,14 @@ def plot_regional_bars(rois, groups, path, *, quantity: str, unit: str, title: s
             ax.axhline(0.0, color="0.3", lw=0.6)
             ax.set_ylabel(f"{quantity} ({unit})")
             ax.set_xlabel("region of interest")
+            handles = [Patch(color=f"C{g % 10}", label=label) for g, label in enumerate(data)]
+            if refs:
+                handles += [Patch(facecolor="white", edgecolor="0.3", hatch="////",
+                                  label=reference_label),
+                            Patch(color="0.45", label=measured_label)]
             # Legend in a row above the frame: inside it would cover bars or labels.
-            ax.legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), ncols=min(G, 5),
-                      frameon=False, borderaxespad=0.2)
+            ax.legend(handles=handles, loc="lower center", bbox_to_anchor=(0.5, 1.0),
+                      ncols=min(len(handles), 7), frameon=False, borderaxespad=0.2)
             fig.suptitle(plot_title(title, synthetic))
             save_png(fig, path, dpi)
         finally:

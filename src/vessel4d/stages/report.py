@@ -119,14 +119,15 @@ def validation_figures(metrics_paths: Sequence[PathLike], gt_paths: Sequence[Pat
     rois = list(dict.fromkeys(pull_rows["roi"]))
     for field, column, quantity, unit in (("displacement", "displacement_mm", "max-median displacement", "mm"),
                                           ("stress", "stress_mpa", "max-median stress proxy", "MPa")):
-        groups = {}
+        groups, truths = {}, {}
         for magnitude, group in pull_rows.groupby("magnitude_mm", sort=True):
             group = group.set_index("roi").loc[rois]
-            groups[f"GT {magnitude:g} mm"] = group[f"gt_{column}"].to_numpy()
-            groups[f"Ours {magnitude:g} mm"] = group[f"scf_{column}"].to_numpy()
+            truths[f"{magnitude:g} mm"] = group[f"gt_{column}"].to_numpy()
+            groups[f"{magnitude:g} mm"] = group[f"scf_{column}"].to_numpy()
         figures.plot_regional_bars(rois, groups, out / f"regional_bars_{field}.png",
-                                   quantity=quantity, unit=unit,
-                                   title=f"regional max-median {field} ({source})")
+                                   quantity=quantity, unit=unit, references=truths,
+                                   reference_label="GT", measured_label="ours (SCF)",
+                                   title=f"regional max-median {field} per pull ({source})")
     ours_scf, truth_p, attrs_p, metrics_path, gt_path = pulls[-1]
     ours_raw = _last_frame_maps(metrics_path, gt_path, "raw")[0]
     panels = [{"title": title, "points": d["points"], "edges": d["edges"], "edge_values": d["stress"]}
