@@ -181,6 +181,37 @@ def test_graph_maps_png_and_determinism(tmp_path):
     assert 300 < w < 700 and 100 < h < 800
 
 
+def test_vertex_maps_colour_each_edge_by_its_vertices_mean(tmp_path, monkeypatch):
+    """Issue 19: a vertex-valued map (displacement) colours the edges by the mean of
+    their two vertices' values, hot edges drawn last, and leaves out an edge with a NaN
+    vertex; the vertices are drawn over them in their own values."""
+    import matplotlib.collections
+    import matplotlib.figure
+
+    drawn = []
+    original = matplotlib.figure.Figure.savefig
+
+    def spy(fig, *args, **kwargs):
+        ax = fig.axes[0]
+        lines = [c for c in ax.collections if isinstance(c, matplotlib.collections.LineCollection)]
+        dots = [c for c in ax.collections if isinstance(c, matplotlib.collections.PathCollection)]
+        drawn.append((np.asarray(lines[0].get_array()), len(lines[0].get_segments()),
+                      np.sort(np.ma.masked_invalid(dots[0].get_array()).compressed()),
+                      ax.collections.index(lines[0]) < ax.collections.index(dots[0])))
+        return original(fig, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", spy)
+    points = np.array([[0.0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]])
+    edges = np.array([[0, 1], [1, 2], [2, 3], [3, 0]])
+    values = np.array([0.0, 2.0, 4.0, np.nan])
+    plot_graph_maps([{"title": "a", "points": points, "edges": edges, "vertex_values": values}],
+                    tmp_path / "m.png", quantity="|u|", unit="mm", title="t", dpi=DPI)
+    along, n_segments, vertex_colours, under = drawn[0]
+    np.testing.assert_allclose(along, [1.0, 3.0])     # (0+2)/2, (2+4)/2; NaN edges out
+    assert n_segments == 2 and under
+    np.testing.assert_allclose(vertex_colours, [0.0, 2.0, 4.0])
+
+
 def test_graph_maps_shared_scale_shows_hot_colour_only_where_hot(tmp_path):
     pts, edges = square_graph()
     cold = np.zeros(len(edges))

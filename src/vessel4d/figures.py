@@ -512,7 +512,9 @@ def plot_graph_maps(panels, path, *, quantity: str, unit: str, vmax: float | Non
         in mm, ``"edges"`` (E, 2) int vertex index pairs, and exactly one of
         ``"vertex_values"`` (K,) or ``"edge_values"`` (E,), >= 0, in ``unit``
         (NaN values are not drawn). Edge values colour the edges; vertex values
-        colour the vertices over thin grey edges.
+        colour the vertices and, under them, each edge by the mean of its two
+        vertices' values (a dense mesh then reads as a coloured surface, not as grey
+        lines over coloured dots).
     path : path-like
         PNG to write.
     quantity : str
@@ -611,7 +613,12 @@ def plot_graph_maps(panels, path, *, quantity: str, unit: str, vmax: float | Non
                                         norm=norm, linewidths=0.6, capstyle="round")
                     ax.add_collection(lc)
                 else:
-                    ax.add_collection(LineCollection(xy[edges], colors="0.8", linewidths=0.3))
+                    along = values[edges].mean(axis=1)
+                    drawn = np.isfinite(along)
+                    order = np.argsort(along[drawn], kind="stable")
+                    ax.add_collection(LineCollection(
+                        xy[edges[drawn][order]], array=along[drawn][order], cmap=colormap,
+                        norm=norm, linewidths=0.5, capstyle="round"))
                     order = np.argsort(values, kind="stable")
                     ax.scatter(xy[order, 0], xy[order, 1], c=values[order], cmap=colormap,
                                norm=norm, s=4, linewidths=0, plotnonfinite=False)
