@@ -21,6 +21,7 @@ rule heatmap_metrics:
 rule validation_figures:
     input:
         metrics=expand(results_path("trials/{trial}/metrics.h5"), trial=FIGURE_TRIALS),
+        tracks=expand(results_path("trials/{trial}/tracks.h5"), trial=FIGURE_TRIALS),
         gts=[f"{RESULTS}/synthetic/{synthetic_source(t)}/gt.h5" for t in FIGURE_TRIALS],
         rois=expand(results_path("validation/{trial}_rois.csv"), trial=FIGURE_TRIALS),
         heatmaps=results_path("tables/heatmaps.csv"),

@@ -212,6 +212,36 @@ def test_vertex_maps_colour_each_edge_by_its_vertices_mean(tmp_path, monkeypatch
     np.testing.assert_allclose(vertex_colours, [0.0, 2.0, 4.0])
 
 
+def test_graph_maps_draw_the_rest_shape_in_grey_under_the_deformed_one(tmp_path, monkeypatch):
+    """Issue 19: a map at a deformed frame shows the rest geometry (panel
+    ``rest_points``) as light grey edges beneath, and the axes hold both."""
+    import matplotlib.collections
+    import matplotlib.colors
+    import matplotlib.figure
+
+    drawn = []
+    original = matplotlib.figure.Figure.savefig
+
+    def spy(fig, *args, **kwargs):
+        ax = fig.axes[0]
+        lines = [c for c in ax.collections if isinstance(c, matplotlib.collections.LineCollection)]
+        drawn.append(([np.asarray(c.get_segments()) for c in lines],
+                      matplotlib.colors.to_hex(lines[0].get_colors()[0]), ax.get_xlim()))
+        return original(fig, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", spy)
+    rest = np.array([[0.0, 0, 0], [1, 0, 0], [1, 1, 0]])
+    moved = rest + [3.0, 0.0, 0.0]
+    edges = np.array([[0, 1], [1, 2]])
+    plot_graph_maps([{"title": "a", "points": moved, "rest_points": rest, "edges": edges,
+                      "edge_values": np.array([1.0, 2.0])}], tmp_path / "m.png",
+                    quantity="|s|", unit="MPa", title="t", dpi=DPI)
+    (under, over), colour, xlim = drawn[0]
+    np.testing.assert_allclose(under, rest[:, :2][edges])      # the rest shape, first
+    np.testing.assert_allclose(np.sort(over[:, :, 0], axis=None), np.sort(moved[:, 0][edges], axis=None))
+    assert colour == "#dbdbdb" and xlim[0] < 0.0 and xlim[1] > 4.0
+
+
 def test_graph_maps_shared_scale_shows_hot_colour_only_where_hot(tmp_path):
     pts, edges = square_graph()
     cold = np.zeros(len(edges))
@@ -256,6 +286,8 @@ def test_graph_maps_shared_scale_shows_hot_colour_only_where_hot(tmp_path):
     ({"points": np.zeros((64, 2))}, r"\(K, 3\)"),
     ({"edges": np.array([[0, 64]])}, r"\[0, K\)"),
     ({"edge_values": None}, "exactly one"),
+    ({"rest_points": np.zeros((3, 3))}, "rest_points must be finite and shaped like points"),
+    ({"rest_points": np.full((64, 3), np.nan)}, "rest_points must be finite"),
 ])
 def test_graph_maps_reject_bad_panels(tmp_path, change, match):
     pts, edges = square_graph()

@@ -463,7 +463,7 @@ def plot_heatmaps(conditions, matrices, path, *, title: str, synthetic: bool = T
 # ------------------------------------------------------------------ graph maps
 
 
-def _check_panel(k: int, panel) -> tuple[str, np.ndarray, np.ndarray, np.ndarray, str]:
+def _check_panel(k: int, panel) -> tuple:
     if not isinstance(panel, Mapping):
         raise InputError(f"panel {k} must be a dict, got {type(panel).__name__}")
     missing = {"points", "edges"} - set(panel)
@@ -487,6 +487,12 @@ def _check_panel(k: int, panel) -> tuple[str, np.ndarray, np.ndarray, np.ndarray
                          f"got {edges.dtype} {edges.shape}")
     if edges.size and (edges.min() < 0 or edges.max() >= len(points)):
         raise InputError(f"panel {k}: edge indices must be in [0, K) = [0, {len(points)})")
+    rest = panel.get("rest_points")
+    if rest is not None:
+        rest = np.asarray(rest, dtype=np.float64)
+        if rest.shape != points.shape or not np.all(np.isfinite(rest)):
+            raise InputError(f"panel {k}: rest_points must be finite and shaped like "
+                             f"points {points.shape}, got {rest.shape}")
     kind = "vertex" if has_v else "edge"
     values = np.asarray(panel[f"{kind}_values"], dtype=np.float64)
     expected = len(points) if kind == "vertex" else len(edges)
@@ -496,7 +502,7 @@ def _check_panel(k: int, panel) -> tuple[str, np.ndarray, np.ndarray, np.ndarray
                          f"({expected},), got {values.shape}")
     if np.any(values < 0):
         raise InputError(f"panel {k}: {kind}_values must be >= 0 (magnitudes)")
-    return str(panel.get("title", "")), points, edges.astype(np.int64), values, kind
+    return str(panel.get("title", "")), points, edges.astype(np.int64), values, kind, rest
 
 
 def plot_graph_maps(panels, path, *, quantity: str, unit: str, vmax: float | None = None,
@@ -514,7 +520,9 @@ def plot_graph_maps(panels, path, *, quantity: str, unit: str, vmax: float | Non
         (NaN values are not drawn). Edge values colour the edges; vertex values
         colour the vertices and, under them, each edge by the mean of its two
         vertices' values (a dense mesh then reads as a coloured surface, not as grey
-        lines over coloured dots).
+        lines over coloured dots). Optional ``"rest_points"`` (K, 3) in mm: the
+        same graph at rest, drawn in light grey under it (a map at a deformed frame
+        then shows how far the geometry moved).
     path : path-like
         PNG to write.
     quantity : str
@@ -549,7 +557,8 @@ def plot_graph_maps(panels, path, *, quantity: str, unit: str, vmax: float | Non
     a, b = projection_axes(axes)
     n = len(checked)
     # One mm scale for every panel: the union box of all graphs.
-    allpts = np.concatenate([p[:, [a, b]] for _, p, _, _, _ in checked])
+    allpts = np.concatenate([q[:, [a, b]] for _, p, _, _, _, rest in checked
+                             for q in (p, rest) if q is not None])
     lo, hi = allpts.min(axis=0), allpts.max(axis=0)
     pad = np.maximum(0.04 * (hi - lo).max(), 0.5)
     lo, hi = lo - pad, hi + pad
@@ -567,14 +576,14 @@ def plot_graph_maps(panels, path, *, quantity: str, unit: str, vmax: float | Non
     ncols = min(ncols, n)
     rows = math.ceil(n / ncols)
     if vmax is None:
-        maxima = [np.nanmax(v) for _, _, _, v, _ in checked if np.any(np.isfinite(v))]
+        maxima = [np.nanmax(v) for _, _, _, v, _, _ in checked if np.any(np.isfinite(v))]
         vmax = max(maxima) if maxima else 0.0
         # All-zero data still needs a non-degenerate scale; zero stays the low colour.
         vmax = float(vmax) if vmax > 0 else 1.0
     elif not (math.isfinite(vmax) and vmax > 0):
         raise InputError(f"vmax must be finite and > 0, got {vmax}")
     vmax = float(vmax)
-    saturated = any(np.nanmax(v, initial=0.0) > vmax for _, _, _, v, _ in checked)
+    saturated = any(np.nanmax(v, initial=0.0) > vmax for _, _, _, v, _, _ in checked)
 
     # Panel size in inches: as wide as the page allows, no taller than 4 in.
     panel_w = min((_PAGE_WIDTH_IN - 1.1) / ncols, 3.0 if ncols > 1 else 6.1)
@@ -604,8 +613,11 @@ def plot_graph_maps(panels, path, *, quantity: str, unit: str, vmax: float | Non
                     ax.set_axis_off()
                     continue
                 used.append(ax)
-                name, points, edges, values, kind = checked[k]
+                name, points, edges, values, kind, rest = checked[k]
                 xy = points[:, [a, b]]
+                if rest is not None:
+                    ax.add_collection(LineCollection(rest[:, [a, b]][edges], colors="0.86",
+                                                     linewidths=0.5, capstyle="round"))
                 if kind == "edge":
                     # Hot edges last, so a hotspot is not hidden under cold edges.
                     order = np.argsort(values, kind="stable")

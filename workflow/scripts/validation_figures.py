@@ -8,6 +8,7 @@ run_snakemake_stage(
     snakemake,
     validation_figures,
     list(snakemake.input.metrics),
+    list(snakemake.input.tracks),
     list(snakemake.input.gts),
     list(snakemake.input.rois),
     snakemake.input.heatmaps,

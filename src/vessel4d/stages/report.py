@@ -27,16 +27,19 @@ def _robust_vmax(panels, *, percentile: float = 99.0) -> float:
     return max(float(np.percentile(values, percentile)), 1e-9)
 
 
-def _last_frame_maps(metrics_path, gt_path, variant):
-    """(ours, gt) panel data at the last frame: positions, edges, |u| and |sigma|."""
+def _last_frame_maps(metrics_path, tracks_path, gt_path, variant):
+    """(ours, gt) panel data at the last frame: the deformed positions, the rest
+    positions, edges, |u| and |sigma|."""
     result = read_artifact(metrics_path, "metrics")
+    tracks = read_artifact(tracks_path, "tracks")
     gt = read_artifact(gt_path, "synthetic-gt")
-    ours = {"points": result["rest_positions"], "edges": result["edges"],
+    ours = {"points": tracks[f"{variant}/vertices"][-1], "rest_points": result["rest_positions"],
+            "edges": result["edges"],
             "displacement": result[f"{variant}/vertex_displacement_mm"][-1],
             "stress": np.abs(result[f"{variant}/edge_stress_mpa"][-1])}
     mesh, mesh_edges = gt["mesh/vertices"], gt["mesh/edges"]
     gt_stress = metrics.neo_hookean_stress(metrics.edge_stretch(mesh[[0, -1]], mesh_edges))
-    truth = {"points": mesh[0], "edges": mesh_edges,
+    truth = {"points": mesh[-1], "rest_points": mesh[0], "edges": mesh_edges,
              "displacement": np.linalg.norm(mesh[-1] - mesh[0], axis=1),
              "stress": np.abs(gt_stress[-1])}
     return ours, truth, gt.attrs
@@ -52,12 +55,12 @@ def _gt_regional_response(per_roi: pd.DataFrame, path: Path) -> None:
                                    rois=rois, title="ground-truth regional response of the pull sweep")
 
 
-def validation_figures(metrics_paths: Sequence[PathLike], gt_paths: Sequence[PathLike],
-                       roi_tables: Sequence[PathLike], heatmap_csv: PathLike,
-                       out_dir: PathLike, *, ddof: int = 0) -> None:
+def validation_figures(metrics_paths: Sequence[PathLike], tracks_paths: Sequence[PathLike],
+                       gt_paths: Sequence[PathLike], roi_tables: Sequence[PathLike],
+                       heatmap_csv: PathLike, out_dir: PathLike, *, ddof: int = 0) -> None:
     """The synthetic-validation figures (paper Figs. 5-9, S1-S2) into ``out_dir``.
 
-    ``metrics_paths``, ``gt_paths`` and ``roi_tables`` are aligned per validated
+    ``metrics_paths``, ``tracks_paths``, ``gt_paths`` and ``roi_tables`` are aligned per validated
     trial; the sweep must contain one bulk trial and at least one pull trial. All
     figures are titled SYNTHETIC and name the reconstruction source.
     """
@@ -85,7 +88,8 @@ def validation_figures(metrics_paths: Sequence[PathLike], gt_paths: Sequence[Pat
     figures.plot_heatmaps(order, matrices, out / "heatmaps.png",
                           title=f"reconstruction (rows) vs GT (columns), {source}")
 
-    maps = [_last_frame_maps(m, g, "scf") + (m, g) for m, g in zip(metrics_paths, gt_paths)]
+    maps = [_last_frame_maps(m, tr, g, "scf") + (m, tr, g)
+            for m, tr, g in zip(metrics_paths, tracks_paths, gt_paths, strict=True)]
     bulk = [x for x in maps if x[2]["condition"] == "bulk"]
     pulls = sorted((x for x in maps if x[2]["condition"] == "pull"),
                    key=lambda x: x[2]["magnitude_mm"])
@@ -97,24 +101,25 @@ def validation_figures(metrics_paths: Sequence[PathLike], gt_paths: Sequence[Pat
     pull_stress_vmax = _robust_vmax([{"edge_values": d["stress"]} for x in pulls for d in x[:2]])
     for quantity, unit, key in (("displacement", "mm", "vertex"), ("stress proxy |σ|", "MPa", "edge")):
         field = "displacement" if key == "vertex" else "stress"
-        panels = [{"title": f"{who}", "points": d["points"], "edges": d["edges"],
-                   f"{key}_values": d[field]} for who, d in (("GT", truth), ("Ours", ours))]
+        panels = [{"title": f"{who}", "points": d["points"], "rest_points": d["rest_points"],
+                   "edges": d["edges"], f"{key}_values": d[field]}
+                  for who, d in (("GT", truth), ("Ours", ours))]
         vmax = _robust_vmax(panels) if field == "displacement" else pull_stress_vmax
         figures.plot_graph_maps(panels, out / f"bulk_control_{field}.png", quantity=quantity,
                                 unit=unit, vmax=vmax, title=f"bulk translation {attrs['magnitude_mm']:g} mm, "
-                                                 f"last frame ({source})")
+                                                 f"last frame, deformed (grey: rest) ({source})")
     figures.plot_stress_histogram(ours["stress"], out / "bulk_stress_histogram.png",
                                   title=f"bulk control: |σ_e| at the last frame ({source})")
     for field, quantity, unit, key in (("displacement", "displacement", "mm", "vertex"),
                                        ("stress", "stress proxy |σ|", "MPa", "edge")):
         # One row of GT maps above one row of ours, a column per pull magnitude.
         panels = [{"title": f"{who} {attrs_p['magnitude_mm']:g} mm", "points": d["points"],
-                   "edges": d["edges"], f"{key}_values": d[field]}
+                   "rest_points": d["rest_points"], "edges": d["edges"], f"{key}_values": d[field]}
                   for who, index in (("GT", 1), ("Ours", 0))
                   for d, attrs_p in ((x[index], x[2]) for x in pulls)]
         figures.plot_graph_maps(panels, out / f"pulling_maps_{field}.png", quantity=quantity,
                                 unit=unit, ncols=len(pulls), vmax=_robust_vmax(panels),
-                                title=f"pulling, last frame ({source})")
+                                title=f"pulling, last frame, deformed (grey: rest) ({source})")
     pull_rows = per_roi[per_roi["condition"] == "pull"].sort_values(["magnitude_mm", "roi"])
     rois = list(dict.fromkeys(pull_rows["roi"]))
     for field, column, quantity, unit in (("displacement", "displacement_mm", "max-median displacement", "mm"),
@@ -128,13 +133,14 @@ def validation_figures(metrics_paths: Sequence[PathLike], gt_paths: Sequence[Pat
                                    quantity=quantity, unit=unit, references=truths,
                                    reference_label="GT", measured_label="ours (SCF)",
                                    title=f"regional max-median {field} per pull ({source})")
-    ours_scf, truth_p, attrs_p, metrics_path, gt_path = pulls[-1]
-    ours_raw = _last_frame_maps(metrics_path, gt_path, "raw")[0]
-    panels = [{"title": title, "points": d["points"], "edges": d["edges"], "edge_values": d["stress"]}
+    ours_scf, truth_p, attrs_p, metrics_path, tracks_path, gt_path = pulls[-1]
+    ours_raw = _last_frame_maps(metrics_path, tracks_path, gt_path, "raw")[0]
+    panels = [{"title": title, "points": d["points"], "rest_points": d["rest_points"],
+               "edges": d["edges"], "edge_values": d["stress"]}
               for title, d in (("GT", truth_p), ("Ours with SCF", ours_scf),
                                ("Ours without SCF", ours_raw))]
     figures.plot_graph_maps(panels, out / "scf_stress_maps.png", quantity="stress proxy |σ|",
-                            unit="MPa", vmax=_robust_vmax(panels), title=f"{attrs_p['magnitude_mm']:g} mm pull, last frame, "
+                            unit="MPa", vmax=_robust_vmax(panels), title=f"{attrs_p['magnitude_mm']:g} mm pull, last frame (deformed; grey: rest), "
                                               f"with and without SCF ({source})")
 
 
