@@ -47,6 +47,7 @@ rule condition_comparison:
     input:
         study=results_path("study_summary.csv"),
         metrics=expand(results_path("trials/{trial}/metrics.h5"), trial=COMPARED),
+        tracks=expand(results_path("trials/{trial}/tracks.h5"), trial=COMPARED),
     output:
         **{
             name.replace(".", "_"): report(

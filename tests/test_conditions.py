@@ -66,7 +66,9 @@ def test_condition_summary_and_paired_comparison_against_scipy():
         conditions.condition_summary(other, ["A", "B"])
 
 
-def test_condition_comparison_stage_writes_tables_and_figures(tmp_path):
+def test_condition_comparison_stage_writes_tables_and_figures(tmp_path, monkeypatch):
+    from vessel4d import figures
+    from vessel4d.io.artifact import read_artifact
     from vessel4d.cli import analyze
 
     trials, conds, metrics_paths = [], [], []
@@ -85,10 +87,30 @@ def test_condition_comparison_stage_writes_tables_and_figures(tmp_path):
     stages.study_summary([tmp_path / t / "summary.csv" for t in trials], trials, conds,
                          tmp_path / "study.csv")
     replicates = {t: t.split("_")[1] for t in trials}
-    stages.condition_comparison(tmp_path / "study.csv", metrics_paths, trials,
+    drawn = {}
+    original = figures.plot_graph_maps
+
+    def spy(panels, path, **kwargs):
+        drawn[Path(path).name] = panels
+        return original(panels, path, **kwargs)
+
+    monkeypatch.setattr(figures, "plot_graph_maps", spy)
+    stages.condition_comparison(tmp_path / "study.csv", metrics_paths,
+                                [tmp_path / t / "tracks.h5" for t in trials], trials,
                                 tmp_path / "tables", tmp_path / "figures",
                                 conditions=["small", "large"], replicates=replicates,
                                 synthetic=[True] * 4)
+    # Issue 19: each map at its peak frame's tracked positions, over the rest shape.
+    for panel, trial in zip(drawn["condition_maps_displacement.png"], trials, strict=True):
+        metrics = read_artifact(tmp_path / trial / "metrics.h5", "metrics")
+        tracks = read_artifact(tmp_path / trial / "tracks.h5", "tracks")
+        variant = metrics.attrs["primary_variant"]
+        peak = int(np.argmax(metrics[f"{variant}/whole_displacement_median_mm"]))
+        assert peak > 0 and f"frame {peak}" in panel["title"]
+        np.testing.assert_array_equal(panel["points"], tracks[f"{variant}/vertices"][peak])
+        np.testing.assert_array_equal(panel["rest_points"], metrics["rest_positions"])
+        moved = np.linalg.norm(panel["points"] - panel["rest_points"], axis=1)
+        np.testing.assert_allclose(moved, panel["vertex_values"], atol=1e-9)
     for name in ("condition_summary.csv", "condition_summary.tex", "condition_pairs.csv"):
         assert (tmp_path / "tables" / name).is_file(), name
     for name in ("condition_bars_displacement.png", "condition_bars_stress.png",

@@ -9,6 +9,7 @@ run_snakemake_stage(
     condition_comparison,
     snakemake.input.study,
     list(snakemake.input.metrics),
+    list(snakemake.input.tracks),
     list(snakemake.params.trials),
     Path(snakemake.output.condition_summary_csv).parent,
     Path(snakemake.output.condition_bars_displacement).parent,

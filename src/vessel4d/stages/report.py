@@ -171,6 +171,7 @@ def trial_videos(tracks: PathLike, metrics_path: PathLike, out_displacement: Pat
 
 
 def condition_comparison(study_csv: PathLike, metrics_paths: Sequence[PathLike],
+                         tracks_paths: Sequence[PathLike],
                          trials: Sequence[str], tables_dir: PathLike, figures_dir: PathLike,
                          *, conditions: Sequence[str], replicates: dict | None = None,
                          synthetic: Sequence[bool] | None = None,
@@ -183,6 +184,8 @@ def condition_comparison(study_csv: PathLike, metrics_paths: Sequence[PathLike],
         ``study_summary.csv`` (max-median values per trial and ROI).
     metrics_paths : sequence of path-like
         ``metrics.h5`` of ``trials`` (same order).
+    tracks_paths : sequence of path-like
+        ``tracks.h5`` of ``trials`` (same order): the maps' deformed positions.
     trials : sequence of str
         The trials of the compared conditions.
     tables_dir, figures_dir : path-like
@@ -246,13 +249,14 @@ def condition_comparison(study_csv: PathLike, metrics_paths: Sequence[PathLike],
             title=f"{quantity}: mean, {confidence:.0%} CI, trials")
 
     panels = {"displacement": [], "stress": []}
-    for path, trial in zip(metrics_paths, trials, strict=True):
+    for path, tracks_path, trial in zip(metrics_paths, tracks_paths, trials, strict=True):
         result = read_artifact(path, "metrics")
         variant = result.attrs["primary_variant"]
         peak = int(np.argmax(result[f"{variant}/whole_displacement_median_mm"]))
         condition = study.loc[study["trial"] == trial, "condition"].iloc[0]
-        common = {"title": f"{trial}\n{condition}, frame {peak}",
-                  "points": result["rest_positions"], "edges": result["edges"]}
+        positions = read_artifact(tracks_path, "tracks")[f"{variant}/vertices"][peak]
+        common = {"title": f"{trial}\n{condition}, frame {peak}", "points": positions,
+                  "rest_points": result["rest_positions"], "edges": result["edges"]}
         panels["displacement"].append(
             {**common, "vertex_values": result[f"{variant}/vertex_displacement_mm"][peak]})
         panels["stress"].append(
@@ -262,5 +266,5 @@ def condition_comparison(study_csv: PathLike, metrics_paths: Sequence[PathLike],
         figures.plot_graph_maps(panels[field], figures_dir / f"condition_maps_{field}.png",
                                 quantity=quantity, unit=unit, vmax=_robust_vmax(panels[field]),
                                 synthetic=any_synthetic,
-                                title=f"{field} at peak deformation (whole-vessel median), "
+                                title=f"{field} at peak deformation (grey: rest), "
                                       f"by condition")
