@@ -299,6 +299,41 @@ def test_graph_maps_reject_bad_panels(tmp_path, change, match):
     assert not (tmp_path / "g.png").exists()
 
 
+def test_maps_face_the_vessel_whichever_way_it_lies(tmp_path, monkeypatch):
+    """Issue 19: the default projection drops the world axis nearest the best-fit
+    plane's normal: a graph standing in the x-z plane is drawn in x and z."""
+    import matplotlib.figure
+
+    from vessel4d.plotting import plane_axes
+
+    rng = np.random.default_rng(5)
+    in_plane = rng.uniform(-20, 20, size=(200, 2))
+    for normal, expected in (((0.1, 0.2, 0.97), (0, 1)), ((0.2, 0.9, 0.3), (0, 2)),
+                             ((-0.8, 0.5, 0.2), (1, 2))):
+        n = np.asarray(normal) / np.linalg.norm(normal)
+        u = np.cross(n, [0.0, 0.0, 1.0] if abs(n[2]) < 0.9 else [1.0, 0.0, 0.0])
+        u /= np.linalg.norm(u)
+        v = np.cross(n, u)
+        points = in_plane[:, :1] * u + in_plane[:, 1:] * v + rng.normal(0, 0.3, (200, 1)) * n
+        assert plane_axes(points + [100.0, -50.0, 7.0]) == expected
+    assert plane_axes(np.zeros((2, 3))) == (0, 1)
+    labels = []
+    original = matplotlib.figure.Figure.savefig
+
+    def spy(fig, *args, **kwargs):
+        labels.append((fig.axes[0].get_xlabel(), fig.axes[0].get_ylabel()))
+        return original(fig, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", spy)
+    upright = np.column_stack([in_plane[:, 0], rng.normal(0, 0.3, 200), in_plane[:, 1]])
+    edges = np.column_stack([np.arange(199), np.arange(1, 200)])
+    panel = {"title": "a", "points": upright, "edges": edges, "vertex_values": np.ones(200)}
+    plot_graph_maps([panel], tmp_path / "u.png", quantity="q", unit="mm", title="t", dpi=DPI)
+    plot_graph_maps([panel], tmp_path / "v.png", quantity="q", unit="mm", title="t",
+                    axes=(0, 1), dpi=DPI)
+    assert labels == [("x (mm)", "z (mm)"), ("x (mm)", "y (mm)")]
+
+
 def test_graph_maps_reject_bad_axes_and_vmax(tmp_path):
     pts, edges = square_graph()
     panel = {"title": "p", "points": pts, "edges": edges, "edge_values": np.ones(len(edges))}

@@ -506,7 +506,7 @@ def _check_panel(k: int, panel) -> tuple:
 
 
 def plot_graph_maps(panels, path, *, quantity: str, unit: str, vmax: float | None = None,
-                    axes=(0, 1), title: str, synthetic: bool = True,
+                    axes="auto", title: str, synthetic: bool = True,
                     ncols: int | None = None, cmap: str = "viridis",
                     dpi: int = DPI) -> None:
     """Edge-graph maps coloured by a per-edge or per-vertex magnitude, shared scale.
@@ -532,8 +532,11 @@ def plot_graph_maps(panels, path, *, quantity: str, unit: str, vmax: float | Non
     vmax : float or None
         Top of the shared colour scale [0, vmax]; None takes the maximum over all
         panels. Larger values saturate (the colour bar then shows an arrow).
-    axes : pair of int
-        World axes projected onto the page x and y (default x-y).
+    axes : pair of int or "auto"
+        World axes projected onto the page x and y. ``"auto"`` (default): the pair
+        whose plane is nearest the best-fit plane of every panel's points
+        (:func:`vessel4d.plotting.plane_axes`), so the vessel is seen face on whichever
+        way it lies in the world frame.
     title : str
     synthetic : bool
         Prefix the title with ``"SYNTHETIC: "``.
@@ -554,7 +557,7 @@ def plot_graph_maps(panels, path, *, quantity: str, unit: str, vmax: float | Non
     if len(panels) == 0:
         raise InputError("panels must not be empty")
     checked = [_check_panel(k, p) for k, p in enumerate(panels)]
-    a, b = projection_axes(axes)
+    a, b = projection_axes(axes, np.concatenate([p for _, p, _, _, _, _ in checked]))
     n = len(checked)
     # One mm scale for every panel: the union box of all graphs.
     allpts = np.concatenate([q[:, [a, b]] for _, p, _, _, _, rest in checked

@@ -10,6 +10,8 @@ byte-identical PNG (no timestamp or software tag).
 
 from __future__ import annotations
 
+import numpy as np
+
 from vessel4d.errors import InputError
 
 #: Default resolution of the PNGs (dots per inch); figure sizes are in inches.
@@ -62,8 +64,31 @@ def title(text: str, synthetic: bool, *, width: int = 70) -> str:
     return "\n".join(textwrap.wrap(str(text), width))
 
 
-def projection_axes(axes) -> tuple[int, int]:
-    """Validate a pair of distinct world axes (0, 1, 2) for a 2-D projection."""
+def plane_axes(points) -> tuple[int, int]:
+    """The two world axes whose plane lies nearest the points' best-fit plane.
+
+    The plane's normal is the direction of least variance (the last right-singular
+    vector of the centred (N, 3) points, in mm); the world axis most aligned with it is
+    the one dropped, so a vessel lying on the board shows (x, y) and one standing
+    upright (x, z) or (y, z). Fewer than 3 points give (0, 1).
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    if len(pts) < 3:
+        return 0, 1
+    normal = np.linalg.svd(pts - pts.mean(axis=0), full_matrices=False)[2][-1]
+    drop = int(np.argmax(np.abs(normal)))
+    a, b = (k for k in range(3) if k != drop)
+    return a, b
+
+
+def projection_axes(axes, points=None) -> tuple[int, int]:
+    """Validate a pair of distinct world axes (0, 1, 2) for a 2-D projection; ``"auto"``
+    picks them from ``points`` (:func:`plane_axes`)."""
+    if isinstance(axes, str) and axes == "auto":
+        if points is None:
+            raise InputError("axes 'auto' needs the points to project")
+        return plane_axes(points)
     try:
         a, b = (int(k) for k in axes)
     except (TypeError, ValueError):
