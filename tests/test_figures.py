@@ -120,6 +120,55 @@ def test_agreement_without_labels(tmp_path):
     decode(tmp_path / "a.png")
 
 
+def test_agreement_identifies_points_by_colour_and_marker(tmp_path, monkeypatch):
+    """Issue 19: with ``hue`` (ROI) and ``shape`` (pull) every point gets its ROI's
+    colour and its pull's marker in both panels, the legend names each once, and the
+    static figure carries no point text."""
+    import matplotlib.colors
+    import matplotlib.figure
+
+    drawn = []
+    original = matplotlib.figure.Figure.savefig
+
+    def spy(fig, *args, **kwargs):
+        panels = []
+        for ax in fig.axes:
+            panels.append([(tuple(np.round(c.get_offsets()[0], 9)),
+                            matplotlib.colors.to_hex(c.get_facecolor()[0]),
+                            c.get_paths()[0].vertices.shape[0]) for c in ax.collections])
+        drawn.append((panels, [t.get_text() for t in fig.legends[0].get_texts()],
+                      sum(len(ax.texts) for ax in fig.axes)))
+        return original(fig, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", spy)
+    ref = np.array([1.0, 2.0, 3.0, 2.0, 4.0, 6.0])
+    meas = ref + [0.1, -0.1, 0.2, 0.0, 0.3, -0.2]
+    roi = ["R1", "R2", "R3"] * 2
+    pull = ["1 mm"] * 3 + ["2 mm"] * 3
+    plot_agreement(ref, meas, None, tmp_path / "a.png", quantity="d", unit="mm", title="t",
+                   hue=roi, shape=pull, dpi=DPI)
+    (correlation, bland_altman), legend, n_text = drawn[0]
+    assert legend == ["R1", "R2", "R3", "1 mm", "2 mm"]
+    assert len(correlation) == len(bland_altman) == 6        # one per (ROI, pull) here
+    by_point = {xy: (colour, corners) for xy, colour, corners in correlation}
+    for k in range(6):
+        colour, corners = by_point[(ref[k], meas[k])]
+        assert colour == matplotlib.colors.to_hex(f"C{k % 3}")   # the ROI's colour
+        same_pull = by_point[(ref[(k + 3) % 6], meas[(k + 3) % 6])]
+        assert corners != same_pull[1]                           # other pull: other marker
+    ba = {xy: colour for xy, colour, _ in bland_altman}
+    for k in range(6):
+        assert ba[(round(0.5 * (ref[k] + meas[k]), 9), round(meas[k] - ref[k], 9))] == \
+            by_point[(ref[k], meas[k])][0]
+    assert n_text == 4                # the statistics box and the three B-A line values
+    with pytest.raises(ValueError, match=r"hue must have one entry per pair \(6\)"):
+        plot_agreement(ref, meas, None, tmp_path / "b.png", quantity="d", unit="mm",
+                       title="t", hue=roi[:2])
+    with pytest.raises(ValueError, match="at most 8 markers"):
+        plot_agreement(np.arange(9.0), np.arange(9.0) + 0.1, None, tmp_path / "b.png",
+                       quantity="d", unit="mm", title="t", shape=[str(k) for k in range(9)])
+
+
 @pytest.mark.parametrize("kwargs, match", [
     ({"measured": np.ones(4)}, "same length"),
     ({"labels": ["a", "b"]}, "one entry per pair"),

@@ -33,6 +33,8 @@ __all__ = [
 ]
 
 _PAGE_WIDTH_IN = 7.2  # a double-column figure
+#: Markers of plot_agreement's ``shape`` categories, in order (filled, distinct at 22 pt^2).
+_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
 
 
 # ----------------------------------------------------------------------- helpers
@@ -237,7 +239,7 @@ def agreement_stats(reference, measured, *, ddof: int = 0) -> dict:
 
 
 def plot_agreement(reference, measured, labels, path, *, quantity: str, unit: str,
-                   ddof: int = 0, title: str, synthetic: bool = True,
+                   ddof: int = 0, title: str, hue=None, shape=None, synthetic: bool = True,
                    dpi: int = DPI) -> dict:
     """Correlation and Bland-Altman panels of reconstruction against ground truth.
 
@@ -248,7 +250,12 @@ def plot_agreement(reference, measured, labels, path, *, quantity: str, unit: st
     measured : array_like, shape (n,)
         Reconstructed ("Ours") values of the same pairs, in ``unit``.
     labels : sequence of str, length n, or None
-        Point labels (e.g. ``"R1 3mm"``); None draws no labels.
+        Point labels (e.g. ``"R1 3mm"``) placed with leader lines; None draws no
+        labels.
+    hue, shape : sequence of str, length n, optional
+        Categories of each point (e.g. its ROI and its pull), drawn as a colour and a
+        marker in both panels with one legend below them: every point identifiable
+        without text on the plot (the clean static figure; pass ``labels=None``).
     path : path-like
         PNG to write.
     quantity : str
@@ -283,10 +290,37 @@ def plot_agreement(reference, measured, labels, path, *, quantity: str, unit: st
         if len(labels) != x.size:
             raise InputError(f"labels must have one entry per pair ({x.size}), "
                              f"got {len(labels)}")
+    categories = {}
+    for name, values in (("hue", hue), ("shape", shape)):
+        if values is not None:
+            values = [str(v) for v in values]
+            if len(values) != x.size:
+                raise InputError(f"{name} must have one entry per pair ({x.size}), "
+                                 f"got {len(values)}")
+            categories[name] = values
+    hues = list(dict.fromkeys(categories.get("hue", [""])))
+    shapes = list(dict.fromkeys(categories.get("shape", [""])))
+    if len(shapes) > len(_MARKERS):
+        raise InputError(f"shape has {len(shapes)} categories; at most {len(_MARKERS)} "
+                         "markers are distinguishable")
+    point_hue = categories.get("hue", [""] * x.size)
+    point_shape = categories.get("shape", [""] * x.size)
+
+    def scatter(ax, px, py):
+        """The points, one call per (hue, shape) category so each gets its own style."""
+        for h, hue_name in enumerate(hues):
+            for m, shape_name in enumerate(shapes):
+                sel = np.array([a == hue_name and b == shape_name
+                                for a, b in zip(point_hue, point_shape)])
+                if sel.any():
+                    ax.scatter(px[sel], py[sel], s=22, marker=_MARKERS[m],
+                               color=f"C{h % 10}" if categories.get("hue") else "C0",
+                               edgecolors="white", linewidths=0.4, zorder=3)
+
     plt = pyplot()
     with plt.rc_context(RC_PARAMS):
-        fig, (ax_a, ax_b) = plt.subplots(1, 2, figsize=(_PAGE_WIDTH_IN, 3.5), dpi=dpi,
-                                         layout="constrained")
+        fig, (ax_a, ax_b) = plt.subplots(1, 2, figsize=(_PAGE_WIDTH_IN, 3.5 + 0.35 * bool(categories)),
+                                         dpi=dpi, layout="constrained")
         try:
             # (A) correlation, on a square frame so the identity line is the diagonal.
             lo = min(x.min(), y.min())
@@ -297,8 +331,7 @@ def plot_agreement(reference, measured, labels, path, *, quantity: str, unit: st
             fit = np.array(lim)
             ax_a.plot(fit, stats["slope"] * fit + stats["intercept"], color="C3", lw=1.2,
                       label="OLS fit", zorder=2)
-            ax_a.scatter(x, y, s=18, color="C0", edgecolors="white", linewidths=0.4,
-                         zorder=3)
+            scatter(ax_a, x, y)
             ax_a.set_xlim(lim)
             ax_a.set_ylim(lim)
             ax_a.set_aspect("equal", adjustable="box")
@@ -320,8 +353,7 @@ def plot_agreement(reference, measured, labels, path, *, quantity: str, unit: st
             # (B) Bland-Altman.
             mean_pair = 0.5 * (x + y)
             diff = y - x
-            ax_b.scatter(mean_pair, diff, s=18, color="C0", edgecolors="white",
-                         linewidths=0.4, zorder=3)
+            scatter(ax_b, mean_pair, diff)
             lines = (("bias", stats["bias"], "-", "C3"),
                      ("+1.96 SD", stats["upper"], "--", "0.35"),
                      ("\u22121.96 SD", stats["lower"], "--", "0.35"))
@@ -342,6 +374,15 @@ def plot_agreement(reference, measured, labels, path, *, quantity: str, unit: st
             ax_b.set_ylabel(f"{quantity}, Ours \u2212 GT ({unit})")
             ax_b.set_title(f"(B) Bland\u2013Altman (SD with ddof = {int(ddof)})", loc="left")
             fig.suptitle(plot_title(title, synthetic))
+            if categories:
+                from matplotlib.lines import Line2D
+                handles = [Line2D([], [], ls="", marker="o", color=f"C{h % 10}", label=name)
+                           for h, name in enumerate(hues) if categories.get("hue")]
+                handles += [Line2D([], [], ls="", marker=_MARKERS[m], color="0.35", label=name)
+                            for m, name in enumerate(shapes) if categories.get("shape")]
+                fig.legend(handles=handles, loc="outside lower center",
+                           ncols=min(len(handles), 10), frameon=False, handletextpad=0.2,
+                           columnspacing=1.0)
             if labels is not None:
                 fig.canvas.draw()
                 renderer = fig.canvas.get_renderer()

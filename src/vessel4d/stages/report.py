@@ -72,9 +72,12 @@ def validation_figures(metrics_paths: Sequence[PathLike], tracks_paths: Sequence
     for quantity, unit in (("displacement", "mm"), ("stress", "MPa")):
         for variant, suffix, label in (("scf", "scf", "with SCF"), ("raw", "no_scf", "without SCF")):
             ref, meas, labels = tables.agreement_pairs(per_roi, variant=variant, quantity=quantity)
+            # agreement_pairs' labels are "<roi> <magnitude>mm": colour by ROI, mark by pull.
+            roi, pull = zip(*(text.split(" ", 1) for text in labels))
             figures.plot_agreement(
-                ref, meas, labels, out / f"agreement_{quantity}_{suffix}.png",
+                ref, meas, None, out / f"agreement_{quantity}_{suffix}.png",
                 quantity=f"max-median {quantity}", unit=unit, ddof=ddof,
+                hue=roi, shape=[p.replace("mm", " mm") for p in pull],
                 title=f"{quantity} agreement, {label} ({source})")
 
     _gt_regional_response(per_roi, out / "gt_regional_response.png")
