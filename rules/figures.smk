@@ -80,6 +80,26 @@ rule condition_comparison:
         "../workflow/scripts/condition_comparison.py"
 
 
+rule roi_timeseries:
+    input:
+        metrics=results_path("trials/{trial}/metrics.h5"),
+    output:
+        figure=report(
+            results_path("trials/{trial}/roi_timeseries.png"),
+            caption="../workflow/report/figures/roi_timeseries.rst",
+            category="Trials",
+            subcategory="{trial}",
+        ),
+    log:
+        results_path("logs/{trial}/roi_timeseries.log"),
+    params:
+        synthetic=lambda wildcards: is_synthetic(wildcards.trial),
+        trial="{trial}",
+        code=script_code("roi_timeseries"),
+    script:
+        "../workflow/scripts/roi_timeseries.py"
+
+
 rule trial_videos:
     input:
         tracks=results_path("trials/{trial}/tracks.h5"),

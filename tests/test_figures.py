@@ -580,3 +580,44 @@ def test_agreement_box_and_legend_leave_the_points_visible():
         assert not b.overlaps(g)
     finally:
         plt.close(fig)
+
+
+# ------------------------------------------------------------ ROI time series
+
+
+def test_roi_timeseries_draw_every_roi_and_mark_its_peak(tmp_path, monkeypatch):
+    """Issue 19 (the paper's d_ROI(t), s_ROI(t)): one line per ROI and panel with the
+    given values, a marker at each ROI's maximum, shared colours across the panels."""
+    import matplotlib.figure
+
+    from vessel4d.figures import plot_roi_timeseries
+
+    drawn = []
+    original = matplotlib.figure.Figure.savefig
+
+    def spy(fig, *args, **kwargs):
+        drawn.append([[(line.get_linestyle(), line.get_color(), list(line.get_xdata()),
+                        list(line.get_ydata())) for line in ax.lines] for ax in fig.axes])
+        return original(fig, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", spy)
+    t = np.array([0.0, 0.05, 0.1, 0.15])
+    disp = np.array([[0.0, 1.0, 2.0, 3.0], [0.0, 0.5, 0.4, 0.3]])
+    stress = np.array([[0.0, 0.02, 0.01, 0.03], [0.0, np.nan, 0.05, 0.04]])
+    plot_roi_timeseries(t, disp, stress, ["R1", "R2"], tmp_path / "ts.png", title="t", dpi=DPI)
+    assert decode(tmp_path / "ts.png").shape[2] >= 3
+    for panel, values in zip(drawn[0], (disp, stress)):
+        lines = [x for x in panel if x[0] == "-"]
+        peaks = [x for x in panel if x[0] == "None"]
+        assert len(lines) == 2 and len(peaks) == 2
+        for r in range(2):
+            np.testing.assert_array_equal(lines[r][3], values[r])
+            k = int(np.nanargmax(values[r]))
+            assert peaks[r][2:] == ([t[k]], [values[r, k]]) and peaks[r][1] == lines[r][1]
+        assert lines[0][1] != lines[1][1]
+    assert [x[1] for x in drawn[0][0] if x[0] == "-"] == [x[1] for x in drawn[0][1] if x[0] == "-"]
+    with pytest.raises(ValueError, match=r"stress_mpa must be \(R, T\) = \(2, 4\)"):
+        plot_roi_timeseries(t, disp, stress[:, :3], ["R1", "R2"], tmp_path / "x.png", title="t")
+    with pytest.raises(ValueError, match="strictly increasing"):
+        plot_roi_timeseries(t[::-1], disp, stress, ["R1", "R2"], tmp_path / "x.png", title="t")
+    assert not (tmp_path / "x.png").exists()

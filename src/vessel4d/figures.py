@@ -29,6 +29,7 @@ __all__ = [
     "plot_heatmaps",
     "plot_regional_bars",
     "plot_regional_response",
+    "plot_roi_timeseries",
     "plot_stress_histogram",
 ]
 
@@ -1003,6 +1004,73 @@ def plot_regional_response(magnitudes_mm, ours, reference, path, *, rois, title:
             axes[1].legend(handles, rois + ["ours", reference_label], fontsize=7,
                            loc="upper left", ncols=2)
             fig.suptitle(plot_title(title, synthetic, width=90), fontsize=9)
+            save_png(fig, path, dpi)
+        finally:
+            plt.close(fig)
+
+
+# ------------------------------------------------------------ ROI time series
+
+
+def plot_roi_timeseries(time_s, displacement_mm, stress_mpa, rois, path, *, title: str,
+                        synthetic: bool = True, dpi: int = DPI) -> None:
+    """Each ROI's median displacement and median stress proxy against time (the paper's
+    d_ROI(t) and s_ROI(t)), one colour per ROI, its peak (the max-median) marked.
+
+    Parameters
+    ----------
+    time_s : array_like, shape (T,)
+        Frame times in s (strictly increasing).
+    displacement_mm : array_like, shape (R, T)
+        Per ROI and frame, the median vertex displacement in mm (NaN: not drawn).
+    stress_mpa : array_like, shape (R, T)
+        Per ROI and frame, the median edge stress proxy ``|sigma_e|`` in MPa.
+    rois : sequence of str, length R
+        ROI names for the legend.
+    path : path-like
+        PNG to write.
+    title : str
+    synthetic : bool
+        Prefix the title with ``"SYNTHETIC: "``.
+    dpi : int
+        Resolution of the PNG.
+
+    Raises
+    ------
+    ValueError
+        (:class:`~vessel4d.errors.InputError`) on shapes that do not match ``time_s``
+        and ``rois``, or times that are not finite and increasing.
+    """
+    t = _vector(time_s, "time_s")
+    if t.size < 2 or not np.all(np.isfinite(t)) or not np.all(np.diff(t) > 0):
+        raise InputError(f"time_s must be >= 2 finite, strictly increasing times in s, "
+                         f"got {t.size} values")
+    rois = [str(r) for r in rois]
+    series = {}
+    for name, values in (("displacement_mm", displacement_mm), ("stress_mpa", stress_mpa)):
+        arr = np.asarray(values, dtype=np.float64)
+        if arr.shape != (len(rois), t.size):
+            raise InputError(f"{name} must be (R, T) = ({len(rois)}, {t.size}), got {arr.shape}")
+        series[name] = arr
+    plt = pyplot()
+    with plt.rc_context(RC_PARAMS):
+        fig, axs = plt.subplots(2, 1, figsize=(_PAGE_WIDTH_IN * 0.62, 4.4), dpi=dpi,
+                                sharex=True, layout="constrained")
+        try:
+            for ax, (name, arr), label in zip(
+                    axs, series.items(), ("median displacement (mm)", "median |σ_e| (MPa)")):
+                for r, roi in enumerate(rois):
+                    ax.plot(t, arr[r], "-", lw=1.2, color=f"C{r % 10}", label=roi)
+                    if np.any(np.isfinite(arr[r])):
+                        peak = int(np.nanargmax(arr[r]))
+                        ax.plot(t[peak], arr[r, peak], "o", ms=4, color=f"C{r % 10}")
+                ax.set_ylabel(label)
+                ax.set_ylim(bottom=0.0)
+                ax.grid(True, lw=0.4, color="0.88")
+            axs[-1].set_xlabel("time (s)")
+            axs[0].legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), ncols=min(len(rois), 6),
+                          frameon=False, borderaxespad=0.2)
+            fig.suptitle(plot_title(title, synthetic))
             save_png(fig, path, dpi)
         finally:
             plt.close(fig)

@@ -755,6 +755,7 @@ class Study:
             *each("trials/{}/curation_suggested.yaml", self.analysed),
             *each("trials/{}/paraview", shown),
             *each("trials/{}/clusters_t0.ply", shown),
+            *each("trials/{}/roi_timeseries.png", shown),
             *([p("tables/auto_curation.csv")] if self.validated else []),
             *([p(f"tables/{s}.csv") for s in (*VALIDATION_TABLES, "columns")]
               if self.has_pull_validation else []),

@@ -147,6 +147,20 @@ def validation_figures(metrics_paths: Sequence[PathLike], tracks_paths: Sequence
                                               f"with and without SCF ({source})")
 
 
+def roi_timeseries(metrics_path: PathLike, out_png: PathLike, *, synthetic: bool) -> None:
+    """Every ROI's median displacement and stress proxy over time (the paper's
+    d_ROI(t), s_ROI(t)) from ``metrics.h5``'s primary variant, into ``out_png``."""
+    from vessel4d import figures
+
+    result = read_artifact(metrics_path, "metrics")
+    variant = result.attrs["primary_variant"]
+    figures.plot_roi_timeseries(
+        result["time_s"], result[f"{variant}/displacement_median_mm"],
+        result[f"{variant}/stress_median_mpa"], [str(n) for n in result["roi_names"]],
+        out_png, synthetic=synthetic,
+        title=f"{Path(metrics_path).parent.name}: ROI medians over time ({variant})")
+
+
 def trial_videos(tracks: PathLike, metrics_path: PathLike, out_displacement: PathLike,
                  out_stress: PathLike, *, synthetic: bool, fps: float = 10.0) -> None:
     """The tracked graph coloured by displacement and by |sigma_e| over time (MP4).
