@@ -114,7 +114,8 @@ def test_condition_comparison_stage_writes_tables_and_figures(tmp_path, monkeypa
     for name in ("condition_summary.csv", "condition_summary.tex", "condition_pairs.csv"):
         assert (tmp_path / "tables" / name).is_file(), name
     for name in ("condition_bars_displacement.png", "condition_bars_stress.png",
-                 "condition_maps_displacement.png", "condition_maps_stress.png"):
+                 "condition_maps_displacement.png", "condition_maps_stress.png",
+                 "condition_timeseries_displacement.png", "condition_timeseries_stress.png"):
         assert (tmp_path / "figures" / name).stat().st_size > 5000, name
     study = pd.read_csv(tmp_path / "study.csv")
     summary = pd.read_csv(tmp_path / "tables" / "condition_summary.csv")

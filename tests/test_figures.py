@@ -621,3 +621,38 @@ def test_roi_timeseries_draw_every_roi_and_mark_its_peak(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match="strictly increasing"):
         plot_roi_timeseries(t[::-1], disp, stress, ["R1", "R2"], tmp_path / "x.png", title="t")
     assert not (tmp_path / "x.png").exists()
+
+
+def test_condition_timeseries_one_line_per_trial_coloured_by_condition(tmp_path, monkeypatch):
+    """Issue 19: per ROI panel, each trial's values against its own times, one colour per
+    condition, one y range for all panels that holds the largest value."""
+    import matplotlib.figure
+
+    from vessel4d.figures import plot_condition_timeseries
+
+    drawn = []
+    original = matplotlib.figure.Figure.savefig
+
+    def spy(fig, *args, **kwargs):
+        drawn.append([([(line.get_color(), list(line.get_xdata()), list(line.get_ydata()))
+                        for line in ax.lines], ax.get_ylim()) for ax in fig.axes if ax.lines])
+        return original(fig, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", spy)
+    series = [{"condition": "A", "time_s": [0.0, 0.1, 0.2], "values": [[0.0, 1.0, 2.0], [0.0, 0.1, 0.2]]},
+              {"condition": "B", "time_s": [0.0, 0.05], "values": [[0.0, 0.5], [0.0, 7.0]]},
+              {"condition": "A", "time_s": [0.0, 0.1, 0.2], "values": [[0.0, 0.9, 1.8], [0.0, 0.2, 0.1]]}]
+    plot_condition_timeseries(series, tmp_path / "c.png", rois=["R1", "R2"], quantity="d",
+                              unit="mm", title="t", dpi=DPI)
+    panels = drawn[0]
+    assert len(panels) == 2
+    for r, (lines, ylim) in enumerate(panels):
+        assert [x[1:] for x in lines] == [(list(s["time_s"]), list(np.asarray(s["values"])[r]))
+                                          for s in series]
+        assert lines[0][0] == lines[2][0] != lines[1][0]      # A, B, A
+        assert ylim[0] == 0.0 and ylim[1] >= 7.0               # shared, holds R2's 7 mm
+    with pytest.raises(ValueError, match=r"series 1: values must be \(R, T\) = \(2, 2\)"):
+        plot_condition_timeseries([series[0], dict(series[1], values=[[0.0, 1.0]])],
+                                  tmp_path / "x.png", rois=["R1", "R2"], quantity="d",
+                                  unit="mm", title="t")
+    assert not (tmp_path / "x.png").exists()

@@ -25,6 +25,7 @@ from vessel4d.validation.agreement import bland_altman, linear_agreement
 
 __all__ = [
     "plot_agreement",
+    "plot_condition_timeseries",
     "plot_graph_maps",
     "plot_heatmaps",
     "plot_regional_bars",
@@ -1070,6 +1071,82 @@ def plot_roi_timeseries(time_s, displacement_mm, stress_mpa, rois, path, *, titl
             axs[-1].set_xlabel("time (s)")
             axs[0].legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), ncols=min(len(rois), 6),
                           frameon=False, borderaxespad=0.2)
+            fig.suptitle(plot_title(title, synthetic))
+            save_png(fig, path, dpi)
+        finally:
+            plt.close(fig)
+
+
+def plot_condition_timeseries(series, path, *, rois, quantity: str, unit: str, title: str,
+                              synthetic: bool = True, dpi: int = DPI) -> None:
+    """One panel per ROI: every trial's ROI median against time, coloured by condition.
+
+    Parameters
+    ----------
+    series : sequence of dict
+        One per trial: ``"condition"`` (str), ``"time_s"`` (T,) increasing times in s
+        (T may differ between trials) and ``"values"`` (R, T) the ROI medians in ``unit``,
+        rows in ``rois`` order.
+    path : path-like
+        PNG to write.
+    rois : sequence of str, length R
+    quantity, unit : str
+        Y-axis label parts (e.g. ``"median displacement"``, ``"mm"``).
+    title : str
+    synthetic : bool
+        Prefix the title with ``"SYNTHETIC: "``.
+    dpi : int
+
+    Raises
+    ------
+    ValueError
+        (:class:`~vessel4d.errors.InputError`) on an empty ``series`` or a trial whose
+        shapes do not match ``rois`` and its times.
+    """
+    rois = [str(r) for r in rois]
+    if not series or not rois:
+        raise InputError("series and rois must not be empty")
+    checked = []
+    for k, item in enumerate(series):
+        t = np.asarray(item["time_s"], dtype=np.float64)
+        values = np.asarray(item["values"], dtype=np.float64)
+        if t.ndim != 1 or t.size < 2 or not np.all(np.diff(t) > 0):
+            raise InputError(f"series {k}: time_s must be >= 2 strictly increasing times in s")
+        if values.shape != (len(rois), t.size):
+            raise InputError(f"series {k}: values must be (R, T) = ({len(rois)}, {t.size}), "
+                             f"got {values.shape}")
+        checked.append((str(item["condition"]), t, values))
+    conditions = list(dict.fromkeys(c for c, _, _ in checked))
+    ncols = min(len(rois), 5)
+    nrows = math.ceil(len(rois) / ncols)
+    plt = pyplot()
+    with plt.rc_context(RC_PARAMS):
+        fig, axs = plt.subplots(nrows, ncols, figsize=(_PAGE_WIDTH_IN, 2.2 * nrows + 0.6),
+                                dpi=dpi, sharex=True, sharey=True, squeeze=False,
+                                layout="constrained")
+        try:
+            for r, ax in enumerate(axs.ravel()):
+                if r >= len(rois):
+                    ax.set_axis_off()
+                    continue
+                for condition, t, values in checked:
+                    ax.plot(t, values[r], "-", lw=1.0, alpha=0.85,
+                            color=f"C{conditions.index(condition) % 10}")
+                ax.set_title(rois[r])
+                ax.grid(True, lw=0.4, color="0.88")
+                if r % ncols == 0:
+                    ax.set_ylabel(f"{quantity} ({unit})")
+                if r >= len(rois) - ncols:
+                    ax.set_xlabel("time (s)")
+            # One y range for the shared axes, set after every panel is drawn (a limit
+            # set while drawing the first would clip the others).
+            top = max((float(np.nanmax(v)) for _, _, v in checked if np.isfinite(v).any()),
+                      default=1.0)
+            axs[0, 0].set_ylim(0.0, 1.05 * top if top > 0 else 1.0)
+            from matplotlib.lines import Line2D
+            fig.legend(handles=[Line2D([], [], color=f"C{k % 10}", label=c)
+                                for k, c in enumerate(conditions)],
+                       loc="outside lower center", ncols=min(len(conditions), 6), frameon=False)
             fig.suptitle(plot_title(title, synthetic))
             save_png(fig, path, dpi)
         finally:

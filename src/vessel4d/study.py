@@ -64,7 +64,8 @@ VALIDATION_FIGURES = [
 ]
 CONDITION_TABLES = ["condition_summary.csv", "condition_summary.tex", "condition_pairs.csv"]
 CONDITION_FIGURES = ["condition_bars_displacement", "condition_bars_stress",
-                     "condition_maps_displacement", "condition_maps_stress"]
+                     "condition_maps_displacement", "condition_maps_stress",
+                     "condition_timeseries_displacement", "condition_timeseries_stress"]
 
 CURATION_DIR = Path("resources/curation")
 ROIS_DIR = Path("resources/rois")

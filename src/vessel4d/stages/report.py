@@ -266,9 +266,16 @@ def condition_comparison(study_csv: PathLike, metrics_paths: Sequence[PathLike],
             title=f"{quantity}: mean, {confidence:.0%} CI, trials")
 
     panels = {"displacement": [], "stress": []}
+    timeseries = {"displacement": [], "stress": []}
     for path, tracks_path, trial in zip(metrics_paths, tracks_paths, trials, strict=True):
         result = read_artifact(path, "metrics")
         variant = result.attrs["primary_variant"]
+        order = [list(result["roi_names"]).index(r) for r in rois]
+        for field, key in (("displacement", "displacement_median_mm"),
+                           ("stress", "stress_median_mpa")):
+            timeseries[field].append({
+                "condition": study.loc[study["trial"] == trial, "condition"].iloc[0],
+                "time_s": result["time_s"], "values": result[f"{variant}/{key}"][order]})
         peak = int(np.argmax(result[f"{variant}/whole_displacement_median_mm"]))
         condition = study.loc[study["trial"] == trial, "condition"].iloc[0]
         positions = read_artifact(tracks_path, "tracks")[f"{variant}/vertices"][peak]
@@ -280,6 +287,10 @@ def condition_comparison(study_csv: PathLike, metrics_paths: Sequence[PathLike],
             {**common, "edge_values": np.abs(result[f"{variant}/edge_stress_mpa"][peak])})
     for field, quantity, unit in (("displacement", "displacement", "mm"),
                                   ("stress", "stress proxy |σ|", "MPa")):
+        figures.plot_condition_timeseries(
+            timeseries[field], figures_dir / f"condition_timeseries_{field}.png", rois=rois,
+            quantity=f"ROI median {quantity}", unit=unit, synthetic=any_synthetic,
+            title=f"ROI median {field} over time, by condition")
         figures.plot_graph_maps(panels[field], figures_dir / f"condition_maps_{field}.png",
                                 quantity=quantity, unit=unit, vmax=_robust_vmax(panels[field]),
                                 synthetic=any_synthetic,
