@@ -60,8 +60,8 @@ def validation_figures(metrics_paths: Sequence[PathLike], tracks_paths: Sequence
                        heatmap_csv: PathLike, out_dir: PathLike, *, ddof: int = 0) -> None:
     """The synthetic-validation figures (paper Figs. 5-9, S1-S2) into ``out_dir``.
 
-    ``metrics_paths``, ``tracks_paths``, ``gt_paths`` and ``roi_tables`` are aligned per validated
-    trial; the sweep must contain one bulk trial and at least one pull trial. All
+    ``metrics_paths``, ``tracks_paths``, ``gt_paths`` and ``roi_tables`` are aligned per
+    validated trial; the sweep must contain one bulk trial and at least one pull trial. All
     figures are titled SYNTHETIC and name the reconstruction source.
     """
     from vessel4d import figures, tables
