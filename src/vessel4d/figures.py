@@ -305,15 +305,14 @@ def plot_agreement(reference, measured, labels, path, *, quantity: str, unit: st
     if len(shapes) > len(_MARKERS):
         raise InputError(f"shape has {len(shapes)} categories; at most {len(_MARKERS)} "
                          "markers are distinguishable")
-    point_hue = categories.get("hue", [""] * x.size)
-    point_shape = categories.get("shape", [""] * x.size)
+    point_hue = np.array(categories.get("hue", [""] * x.size))
+    point_shape = np.array(categories.get("shape", [""] * x.size))
 
     def scatter(ax, px, py):
         """The points, one call per (hue, shape) category so each gets its own style."""
         for h, hue_name in enumerate(hues):
             for m, shape_name in enumerate(shapes):
-                sel = np.array([a == hue_name and b == shape_name
-                                for a, b in zip(point_hue, point_shape)])
+                sel = (point_hue == hue_name) & (point_shape == shape_name)
                 if sel.any():
                     ax.scatter(px[sel], py[sel], s=22, marker=_MARKERS[m],
                                color=f"C{h % 10}" if categories.get("hue") else "C0",
@@ -890,16 +889,11 @@ def plot_regional_bars(rois, groups, path, *, quantity: str, unit: str, title: s
                 hue = f"C{g % 10}"
                 style = (dict(facecolor="white", edgecolor=hue, hatch="////", linewidth=1.0)
                          if is_ref else dict(color=hue))
-                bars = ax.bar(where, np.nan_to_num(arr, nan=0.0), width * 0.9, **style)
-                if is_ref:
-                    if show_values:
-                        ax.bar_label(bars, labels=[_num(v) for v in arr], padding=2,
-                                     fontsize=7, rotation=90 if vertical else 0)
-                    continue
-                offsets[label] = where
-                ok = np.zeros(R, bool)
-                top = arr
-                if label in spans:
+                ax.bar(where, np.nan_to_num(arr, nan=0.0), width * 0.9, **style)
+                top = arr                  # where a value label sits: above any error bar
+                if not is_ref:
+                    offsets[label] = where
+                if not is_ref and label in spans:
                     low, high = spans[label][:, 0], spans[label][:, 1]
                     ok = np.isfinite(low) & np.isfinite(high)
                     ax.errorbar(where[ok], arr[ok], yerr=[arr[ok] - low[ok], high[ok] - arr[ok]],
@@ -1013,6 +1007,15 @@ def plot_regional_response(magnitudes_mm, ours, reference, path, *, rois, title:
 # ------------------------------------------------------------ ROI time series
 
 
+def _frame_times(values, where: str = "") -> np.ndarray:
+    """(T,) float64 frame times in s, T >= 2, finite and strictly increasing."""
+    t = np.asarray(values, dtype=np.float64)
+    if t.ndim != 1 or t.size < 2 or not np.all(np.isfinite(t)) or not np.all(np.diff(t) > 0):
+        raise InputError(f"{where}time_s must be >= 2 finite, strictly increasing times in s, "
+                         f"got shape {t.shape}")
+    return t
+
+
 def plot_roi_timeseries(time_s, displacement_mm, stress_mpa, rois, path, *, title: str,
                         synthetic: bool = True, dpi: int = DPI) -> None:
     """Each ROI's median displacement and median stress proxy against time (the paper's
@@ -1042,10 +1045,7 @@ def plot_roi_timeseries(time_s, displacement_mm, stress_mpa, rois, path, *, titl
         (:class:`~vessel4d.errors.InputError`) on shapes that do not match ``time_s``
         and ``rois``, or times that are not finite and increasing.
     """
-    t = _vector(time_s, "time_s")
-    if t.size < 2 or not np.all(np.isfinite(t)) or not np.all(np.diff(t) > 0):
-        raise InputError(f"time_s must be >= 2 finite, strictly increasing times in s, "
-                         f"got {t.size} values")
+    t = _frame_times(time_s)
     rois = [str(r) for r in rois]
     series = {}
     for name, values in (("displacement_mm", displacement_mm), ("stress_mpa", stress_mpa)):
@@ -1108,10 +1108,8 @@ def plot_condition_timeseries(series, path, *, rois, quantity: str, unit: str, t
         raise InputError("series and rois must not be empty")
     checked = []
     for k, item in enumerate(series):
-        t = np.asarray(item["time_s"], dtype=np.float64)
+        t = _frame_times(item["time_s"], f"series {k}: ")
         values = np.asarray(item["values"], dtype=np.float64)
-        if t.ndim != 1 or t.size < 2 or not np.all(np.diff(t) > 0):
-            raise InputError(f"series {k}: time_s must be >= 2 strictly increasing times in s")
         if values.shape != (len(rois), t.size):
             raise InputError(f"series {k}: values must be (R, T) = ({len(rois)}, {t.size}), "
                              f"got {values.shape}")
