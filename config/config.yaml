@@ -35,8 +35,11 @@ cluster:
   seed: 0                  # KMeans random state
 
 # Static connectivity: 3D Delaunay on the t = 0 centroids, keep d <= mean + gamma * std (Eq. 5).
+# The surface triangles of the surface strain: Delaunay triangles whose three sides are kept
+# edges, without those thinner than min_face_angle_deg (docs/metrics.md).
 graph:
   gamma: 0.25
+  min_face_angle_deg: 15.0 # smallest interior angle of a kept triangle (degrees)
 
 # Automatic curation suggestions, written for every trial as
 # results/trials/<trial>/curation_suggested.yaml (a curation file: review, edit or accept
@@ -73,6 +76,16 @@ stress:
 
 # Which tracks the CSV tables report: "scf" (coherence-filtered, as the paper) or "raw".
 # metrics.h5 always holds both.
+# Automatic pullback onset (ours, off by default: frame 0 is the onset, the trial sheet's
+# start_s): the first frame after frames 1..baseline_frames where the whole-vessel median
+# displacement stays above their median + noise_k robust SDs for min_frames frames. Reported
+# in the trial's log, metrics.h5 and summary.csv (onset_frame, onset_s); nothing is cut.
+onset:
+  auto_onset: false
+  baseline_frames: 5
+  noise_k: 5.0
+  min_frames: 3
+
 metrics:
   primary_variant: scf
 

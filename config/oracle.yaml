@@ -35,6 +35,7 @@ cluster:
 # Static connectivity: 3D Delaunay on the t = 0 centroids, keep d <= mean + gamma * std (Eq. 5).
 graph:
   gamma: 0.25
+  min_face_angle_deg: 15.0
 
 # Spatial coherence filtering of u = x(t) - x(0) on the locked graph (Eqs. 6-8).
 coherence:
@@ -51,6 +52,16 @@ stress:
 
 # Which tracks the CSV tables report: "scf" (coherence-filtered, as the paper) or "raw".
 # metrics.h5 always holds both.
+# Automatic pullback onset (ours, off by default: frame 0 is the onset, the trial sheet's
+# start_s): the first frame after frames 1..baseline_frames where the whole-vessel median
+# displacement stays above their median + noise_k robust SDs for min_frames frames. Reported
+# in the trial's log, metrics.h5 and summary.csv (onset_frame, onset_s); nothing is cut.
+onset:
+  auto_onset: false
+  baseline_frames: 5
+  noise_k: 5.0
+  min_frames: 3
+
 metrics:
   primary_variant: scf
 

@@ -17,7 +17,11 @@ rule metrics:
     log:
         results_path("logs/{trial}/metrics.log"),
     params:
-        options={**STUDY.config["stress"], **STUDY.config["metrics"]},
+        options={
+            **STUDY.config["stress"],
+            **STUDY.config["onset"],
+            **STUDY.config["metrics"],
+        },
         trial="{trial}",
         code=script_code("metrics"),
     script:

@@ -32,7 +32,7 @@ def test_example_import_analyze_inspect(tmp_path):
     # 5 mm of translation in source units, 2 mm per unit
     assert abs(summary.loc["A", "max_median_displacement_mm"] - 10.0) < 0.05
     shown = _cli("inspect", str(tmp_path / "trial" / "metrics.h5")).stdout
-    assert "metrics 1.0.0" in shown and "scf/edge_stress_mpa" in shown and "[MPa]" in shown
+    assert "metrics 2.0.0" in shown and "scf/edge_stress_mpa" in shown and "[MPa]" in shown
     # Every analysis setting is a flag (from the settings dataclasses), recorded in the
     # artifacts like the workflow's config values.
     assert read_artifact(tmp_path / "trial" / "tracks.h5", "tracks").params["alpha"] == 0.1
@@ -162,9 +162,11 @@ def test_export_vtk_of_a_trial_in_a_workflow_checkout(tmp_path):
     stages.export_paraview(*(trial / name for name in ("tracks.h5", "metrics.h5",
                                                        "trajectories.h5", "clusters.h5")),
                            tmp_path / "direct", tmp_path / "direct.ply")
-    written = sorted(p.name for p in (trial / "paraview").iterdir())
-    assert written == sorted(p.name for p in (tmp_path / "direct").iterdir())
-    assert len(written) == 5 and "graph.pvd" in written
+    written = sorted(p.relative_to(trial / "paraview").as_posix()
+                     for p in (trial / "paraview").rglob("*") if p.is_file())
+    assert written == sorted(p.relative_to(tmp_path / "direct").as_posix()
+                             for p in (tmp_path / "direct").rglob("*") if p.is_file())
+    assert len(written) == 10 and "graph.pvd" in written and "surface/surface.pvd" in written
     for name in written:
         assert (trial / "paraview" / name).read_bytes() == (tmp_path / "direct" / name).read_bytes()
     assert (trial / "clusters_t0.ply").read_bytes() == (tmp_path / "direct.ply").read_bytes()

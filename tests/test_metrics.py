@@ -264,3 +264,26 @@ def test_max_median_rejects_bad_series():
         max_median(np.array([0.1, np.nan]))
     with pytest.raises(ValueError):
         max_median(np.ones((2, 2)))
+
+
+def test_pullback_onset_hand_cases():
+    from vessel4d.metrics import pullback_onset
+
+    rng = np.random.default_rng(0)
+    noise = np.abs(rng.normal(0, 0.01, 30))
+    series = noise.copy()
+    series[0] = 0.0
+    series[12:] += np.linspace(0.2, 3.0, 18)  # the pull starts at frame 12
+    assert pullback_onset(series) == 12
+    # A single outlier above the band is not an onset; three frames in a row are.
+    spiky = noise.copy()
+    spiky[9] = 1.0
+    assert pullback_onset(spiky) is None
+    assert pullback_onset(spiky, min_frames=1) == 9
+    # Noise-free static start: the floor of the band still finds the onset.
+    clean = np.r_[np.zeros(10), np.linspace(0.01, 1, 10)]
+    assert pullback_onset(clean) == 10
+    with pytest.raises(ValueError, match="at least"):
+        pullback_onset(np.zeros(6))
+    with pytest.raises(ValueError, match="finite"):
+        pullback_onset(np.r_[np.zeros(10), np.nan])

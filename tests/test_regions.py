@@ -36,6 +36,16 @@ rois:
      "appears twice"),
     ("rois:\n  - {name: 'a b', center_mm: [1, 2, 3], radius_mm: 1}", "must be letters"),
     ("rois: [", "not valid YAML"),
+    ("rois:\n  - {name: R1, center_mm: [1, 2, 3], radius_mm: true}", "radius_mm must be a positive"),
+    ("rois:\n  - {name: R1, center_mm: [1, 2, 3], radius_mm: .inf}", "radius_mm must be a positive"),
+    ("rois:\n  - {name: \"R1\\n\", center_mm: [1, 2, 3], radius_mm: 1}", "must be letters"),
+    ("rois:\n  - {name: R1, centre_mm: [1, 2, 3], radius_mm: 1}", r"unknown keys \['centre_mm'\]"),
+    ("rois:\n  - {name: R1, vertices_mm: [[1, 2, 3]], radius_mm: 1}", "not both"),
+    ("rois:\n  - {name: R1, vertices_mm: []}", r"vertices_mm must be a non-empty list"),
+    ("rois:\n  - {name: R1, vertices_mm: [[1, 2]]}", r"vertices_mm\[0\] must be a list of 3"),
+    ("rois:\n  - {name: R1, vertices_mm: [[1, 2, 3]], tolerance_mm: 0}", "tolerance_mm must be"),
+    ("rois:\n  - {name: R1, center_mm: [1, 2, 3], radius_mm: 1, tolerance_mm: 1}",
+     "applies to vertices_mm only"),
 ])
 def test_read_rois_errors_name_file_and_field(tmp_path, text, message):
     path = _write(tmp_path, text, "my_rois.yaml")
@@ -129,3 +139,23 @@ def test_written_rois_read_back_and_bad_rois_are_refused(tmp_path):
         with pytest.raises(InputError, match=message):
             write_rois(tmp_path / "bad.yaml", bad)
     assert not (tmp_path / "bad.yaml").exists()
+
+
+def test_vertex_set_rois_read_back(tmp_path):
+    from vessel4d.io.regions import write_rois
+
+    path = _write(tmp_path, """
+rois:
+  - {name: B1, label: hand-picked, vertices_mm: [[0, 0, 0], [2, 0, 0]], tolerance_mm: 0.25}
+  - {name: B2, vertices_mm: [[5, 5, 5]]}
+  - {name: R1, center_mm: [1, 2, 3], radius_mm: 2}
+""")
+    rois = read_rois(path)
+    assert [r.is_vertex_set for r in rois] == [True, True, False]
+    assert rois[0].vertices_mm == ((0.0, 0.0, 0.0), (2.0, 0.0, 0.0))
+    assert rois[0].center_mm == (1.0, 0.0, 0.0) and rois[0].radius_mm == 1.0
+    assert rois[0].tolerance_mm == 0.25 and rois[1].tolerance_mm == 0.5
+    # A single vertex: the display sphere is the tolerance.
+    assert rois[1].radius_mm == 0.5 and rois[1].label == "B2"
+    write_rois(tmp_path / "out.yaml", rois)
+    assert read_rois(tmp_path / "out.yaml") == rois

@@ -31,6 +31,7 @@ FUNCTIONS = {
                   "vessel4d.stages.track:track_graph"],
     "stress": ["vessel4d.metrics:neo_hookean_stress", "vessel4d.metrics:shear_modulus",
                "vessel4d.stages.metrics:compute_metrics", "vessel4d.stages.validate:validate_trial"],
+    "onset": ["vessel4d.metrics:pullback_onset", "vessel4d.stages.metrics:compute_metrics"],
 }
 
 
@@ -58,7 +59,7 @@ def test_a_config_without_the_sections_gets_the_dataclass_defaults():
     config["coherence"] = {"alpha": 0.3}
     filled = validate_config(config)
     assert filled["coherence"] == dict(defaults(section_class("coherence")), alpha=0.3)
-    assert filled["graph"] == {"gamma": 0.25}
+    assert filled["graph"] == {"gamma": 0.25, "min_face_angle_deg": 15.0}
     with pytest.raises(Exception, match="kapa"):
         validate_config(dict(config, coherence={"kapa": 1.0}))
 

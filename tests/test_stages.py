@@ -57,6 +57,24 @@ def test_pull_chain_matches_closed_form(tmp_path, tube_npy):
             np.testing.assert_allclose(disp, gt_disp, atol=0.02, err_msg=f"{roi_name} {variant}")
             stress = result[f"{variant}/stress_median_mpa"][k]
             np.testing.assert_allclose(stress[-1], gt_s[-1], atol=0.003, err_msg=roi_name)
+    # Surface strain: the same triangles moved by the closed-form field (graph_curated.h5's
+    # faces, carried to tracks and metrics), E1 per ROI against the one stored.
+    faces = read_artifact(out / "graph_curated.h5", "graph")["faces"]
+    np.testing.assert_array_equal(tracks["faces"], faces)
+    np.testing.assert_array_equal(result["faces"], faces)
+    assert len(faces) > len(rest)
+    gt_e1 = metrics.surface_strain(gt, faces)[0][..., 0]
+    for k in range(len(result["roi_names"])):
+        members = np.flatnonzero(result["roi_membership"][k])
+        assert result["roi_face_counts"][k] == metrics.roi_face_mask(faces, members).sum() > 0
+        expected = metrics.roi_strain(gt_e1, faces, members)
+        assert expected[-1] > 0.001  # the pull strains both ROIs
+        np.testing.assert_allclose(result["raw/strain_median"][k], expected, atol=0.004)
+        assert result["raw/max_median_max_principal_strain"][k] == pytest.approx(
+            expected.max(), abs=0.004)
+    summary = pd.read_csv(out / "summary.csv").set_index("roi")
+    np.testing.assert_allclose(summary.loc[["R1", "R2"], "max_median_max_principal_strain"],
+                               result["scf/max_median_max_principal_strain"], rtol=1e-8)
     r1_gt = metrics.roi_displacement(gt, np.flatnonzero(result["roi_membership"][0]))
     assert result["scf/max_median_displacement_mm"][0] == pytest.approx(r1_gt.max(), abs=0.02)
     assert result.attrs["peak_frame"] == n_frames - 1
@@ -80,7 +98,7 @@ def test_tables_agree_with_the_artifact(tmp_path, tube_npy):
     table = pd.read_csv(out / "metrics.csv")
     summary = pd.read_csv(out / "summary.csv")
     assert list(table.columns) == ["roi", "frame", "time_s", "displacement_median_mm",
-                                   "stress_median_mpa"]
+                                   "stress_median_mpa", "strain_median"]
     assert list(summary.columns[:5]) == ["roi", "max_median_displacement_mm",
                                          "displacement_peak_frame", "max_median_stress_mpa",
                                          "stress_peak_frame"]
@@ -178,6 +196,58 @@ def test_roi_outside_vessel_is_a_clear_error_and_writes_nothing(tmp_path, tube_n
     assert not any((tmp_path / n).exists() for n in ("m.h5", "m.csv", "s.csv"))
 
 
+def test_vertex_set_roi_is_the_listed_vertices(tmp_path, tube_npy):
+    """An ROI listing the rest positions of a sphere ROI's vertices (jittered within the
+    tolerance) gives that ROI's numbers; a position off the graph is a clear error."""
+    out = _run(tmp_path, tube_npy)
+    sphere = read_artifact(out / "metrics.h5", "metrics")
+    rest = sphere["rest_positions"]
+    picked = rest[sphere["roi_membership"][0]]
+    jitter = np.random.default_rng(0).normal(0, 0.02, picked.shape)
+    listed = tmp_path / "listed.yaml"
+    listed.write_text("rois:\n  - name: R1\n    vertices_mm:\n" + "".join(
+        f"      - [{x!r}, {y!r}, {z!r}]\n" for x, y, z in (picked + jitter).tolist())
+        + "    tolerance_mm: 0.1\n")
+    stages.compute_metrics(out / "tracks.h5", listed, tmp_path / "m.h5", tmp_path / "m.csv",
+                           tmp_path / "s.csv")
+    result = read_artifact(tmp_path / "m.h5", "metrics")
+    np.testing.assert_array_equal(result["roi_membership"][0], sphere["roi_membership"][0])
+    assert list(result["roi_is_vertex_set"]) == [True]
+    for name in ("scf/displacement_median_mm", "scf/stress_median_mpa", "scf/strain_median"):
+        np.testing.assert_array_equal(result[name][0], sphere[name][0])
+    off = tmp_path / "off.yaml"
+    off.write_text("rois:\n  - {name: B, vertices_mm: [%s, [0, 40, 0]]}\n"
+                   % list(picked[0].tolist()))
+    with pytest.raises(InputError, match=r"off\.yaml: ROI 'B': vertices_mm\[1\].*mm from the "
+                                         r"nearest graph vertex.*1 of 2 positions"):
+        stages.compute_metrics(out / "tracks.h5", off, tmp_path / "o.h5", tmp_path / "o.csv",
+                               tmp_path / "os.csv")
+    assert not (tmp_path / "o.h5").exists()
+
+
+def test_auto_onset_is_reported_and_changes_nothing_else(tmp_path):
+    """A recording that starts static: the onset is found where the motion starts, logged
+    into metrics.h5 and summary.csv; the metrics themselves are those without it."""
+    npy = tmp_path / "late.npy"
+    stages.make_example(npy, condition="pull", magnitude_mm=2.0, n_frames=16)
+    frames = np.load(npy)
+    late = np.concatenate([np.repeat(frames[:1], 8, axis=0), frames[1:]])  # onset at frame 8
+    np.save(npy, late)
+    out = _run(tmp_path, npy)
+    stages.compute_metrics(out / "tracks.h5", _rois(tmp_path), tmp_path / "m.h5",
+                           tmp_path / "m.csv", tmp_path / "s.csv", auto_onset=True)
+    with_onset = read_artifact(tmp_path / "m.h5", "metrics")
+    plain = read_artifact(out / "metrics.h5", "metrics")
+    assert with_onset.attrs["onset_frame"] == 8
+    assert with_onset.attrs["onset_s"] == pytest.approx(8 / 20.0)
+    assert "onset_frame" not in plain.attrs
+    summary = pd.read_csv(tmp_path / "s.csv")
+    assert set(summary["onset_frame"]) == {8}
+    assert "onset_frame" not in pd.read_csv(out / "summary.csv").columns
+    np.testing.assert_array_equal(with_onset["scf/displacement_median_mm"],
+                                  plain["scf/displacement_median_mm"])
+
+
 def test_paraview_export_reads_back_as_the_tracks_and_metrics(tmp_path, tube_npy):
     vtk = pytest.importorskip("vtk")
     from plyfile import PlyData
@@ -208,6 +278,19 @@ def test_paraview_export_reads_back_as_the_tracks_and_metrics(tmp_path, tube_npy
     np.testing.assert_array_equal(stress, np.abs(m["scf/edge_stress_mpa"][last]))
     stretch = vtk_to_numpy(poly.GetCellData().GetArray("stretch"))
     np.testing.assert_array_equal(stretch, m["scf/edge_stretch"][last])
+    surface = sorted((out / "paraview" / "surface").glob("surface_*.vtp"))
+    assert len(surface) == len(files)
+    reader.SetFileName(str(surface[last]))
+    reader.Update()
+    poly = reader.GetOutput()
+    triangles = vtk_to_numpy(poly.GetPolys().GetConnectivityArray()).reshape(-1, 3)
+    np.testing.assert_array_equal(triangles, tracks["faces"])
+    np.testing.assert_array_equal(vtk_to_numpy(poly.GetPoints().GetData()),
+                                  tracks["scf/vertices"][last])
+    for name, values in (("max_principal_strain", m["scf/principal_strains"][last, :, 0]),
+                         ("min_principal_strain", m["scf/principal_strains"][last, :, 1]),
+                         ("area_ratio", m["scf/area_ratio"][last])):
+        np.testing.assert_array_equal(vtk_to_numpy(poly.GetCellData().GetArray(name)), values)
     cloud = PlyData.read(str(out / "cloud.ply"))["vertex"]
     clusters = read_artifact(out / "clusters.h5", "clusters")
     trajectories = read_artifact(out / "trajectories.h5", "trajectories")

@@ -20,7 +20,8 @@ def _trial_rows():
                "gap_max_mm": 1.2, "delta_cd_mm": 0.01, "delta_cd_rel": 0.5, "displacement_error_mm_signed": 0.01,
                "displacement_error_mm_abs": 0.02, "displacement_error_pct_signed": 1.0,
                "displacement_error_pct_abs": 2.0, "stress_bias_mpa_signed": -0.01,
-               "stress_bias_mpa_abs": 0.01}
+               "stress_bias_mpa_abs": 0.01, "strain_error_abs": 0.003,
+               "strain_error_signed": -0.002}
         for tau in (1, 2, 3):
             row.update({f"precision_{tau}mm": 0.9 + tau / 100, f"recall_{tau}mm": 0.5 + tau / 10,
                         f"fscore_{tau}mm": 0.6})
@@ -39,7 +40,9 @@ def _roi_rows():
                          "scf_displacement_mm": gt_d + rng.normal(0, 0.01),
                          "raw_displacement_mm": gt_d + rng.normal(0, 0.02),
                          "gt_stress_mpa": gt_s, "scf_stress_mpa": gt_s * 1.1,
-                         "raw_stress_mpa": gt_s * 1.2 + 0.001})
+                         "raw_stress_mpa": gt_s * 1.2 + 0.001,
+                         "gt_strain": 0.02 * gt_d, "scf_strain": 0.02 * gt_d * 0.9 + 0.001,
+                         "raw_strain": 0.02 * gt_d * 0.8})
     return pd.DataFrame(rows)
 
 
@@ -48,9 +51,11 @@ def test_table1_orders_bulk_first_then_pulls():
     assert list(t1["condition"]) == ["Bulk", "1 mm", "2 mm"]
     assert t1["precision"].tolist() == pytest.approx([0.91] * 3)
     # The paper's columns (mean absolute over the ROIs) before the signed means.
-    assert list(t1.columns[-6:]) == ["displacement_error_mm_abs", "displacement_error_pct_abs",
-                                     "stress_bias_mpa_abs", "displacement_error_mm_signed",
-                                     "displacement_error_pct_signed", "stress_bias_mpa_signed"]
+    assert list(t1.columns[-8:]) == ["displacement_error_mm_abs", "displacement_error_pct_abs",
+                                     "stress_bias_mpa_abs", "strain_error_abs",
+                                     "displacement_error_mm_signed",
+                                     "displacement_error_pct_signed", "stress_bias_mpa_signed",
+                                     "strain_error_signed"]
     assert t1["stress_bias_mpa_signed"].tolist() == pytest.approx([-0.01] * 3)
 
 
@@ -86,7 +91,13 @@ def test_regional_summary_pivots_gt_and_ours():
 def test_scf_ablation_matches_scipy_and_hand_bland_altman():
     rows = _roi_rows()
     s3 = tables.scf_ablation(rows, ddof=0)
-    assert list(s3["condition"]) == ["w/ SCF", "w/o SCF"] * 2
+    assert list(s3["condition"]) == ["w/ SCF", "w/o SCF"] * 3
+    assert list(s3["metric"]) == (["Displacement (mm)"] * 2 + ["Stress (MPa)"] * 2
+                                  + ["Strain E1 (-)"] * 2)
+    strain = s3[(s3.metric == "Strain E1 (-)") & (s3.condition == "w/ SCF")].iloc[0]
+    # scf = 0.9 gt + 0.001 exactly.
+    assert strain["slope"] == pytest.approx(0.9) and strain["intercept"] == pytest.approx(0.001)
+    assert strain["r2"] == pytest.approx(1.0)
     raw_stress = s3[(s3.metric == "Stress (MPa)") & (s3.condition == "w/o SCF")].iloc[0]
     ref, meas = rows["gt_stress_mpa"].to_numpy(), rows["raw_stress_mpa"].to_numpy()
     fit = stats.linregress(ref, meas)
@@ -104,7 +115,8 @@ def test_scf_ablation_against_the_ground_truth_on_the_graph():
     rows["graph_gt_displacement_mm"] = rows["gt_displacement_mm"] * 0.9
     rows["graph_gt_stress_mpa"] = rows["gt_stress_mpa"] * 2.0
     s3 = tables.scf_ablation(rows, ddof=0)
-    assert list(s3["condition"]) == (["w/ SCF", "w/o SCF"] * 2
+    # No graph_gt_strain column: the graph's reference gets no strain rows.
+    assert list(s3["condition"]) == (["w/ SCF", "w/o SCF"] * 3
                                      + ["w/ SCF, GT on the graph", "w/o SCF, GT on the graph"] * 2)
     row = s3[(s3.metric == "Stress (MPa)") & (s3.condition == "w/ SCF, GT on the graph")].iloc[0]
     # scf = 1.1 gt = 0.55 graph_gt: slope 0.55 exactly, R^2 1.
@@ -113,6 +125,10 @@ def test_scf_ablation_against_the_ground_truth_on_the_graph():
     row = s3[(s3.metric == "Displacement (mm)") & (s3.condition == "w/o SCF, GT on the graph")].iloc[0]
     assert row["slope"] == pytest.approx(stats.linregress(ref, meas).slope)
     assert row["ba_bias"] == pytest.approx((meas - ref).mean())
+    rows["graph_gt_strain"] = rows["gt_strain"]
+    assert len(tables.scf_ablation(rows)) == 12
+    rows.loc[1, "scf_strain"] = np.nan  # an ROI without triangles: no strain rows at all
+    assert "Strain E1 (-)" not in set(tables.scf_ablation(rows)["metric"])
     rows.loc[0, "graph_gt_stress_mpa"] = np.nan
     assert list(tables.scf_ablation(rows)["condition"]) == ["w/ SCF", "w/o SCF"] * 2
 

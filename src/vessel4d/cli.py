@@ -89,7 +89,7 @@ def analyze(trajectories, rois, out_dir, *, curation=None, primary_variant="scf"
                        out / "tracks.h5", **chosen["coherence"])
     stages.compute_metrics(out / "tracks.h5", rois, out / "metrics.h5", out / "metrics.csv",
                            out / "summary.csv", primary_variant=primary_variant,
-                           **chosen["stress"])
+                           **chosen["stress"], **chosen["onset"])
 
 
 def _analyze(args) -> None:
@@ -248,8 +248,9 @@ def _export_vtk(args) -> None:
                          f"for trial {args.trial!r} first")
     run_stage(stages.export_paraview, *inputs, out / "paraview", out / "clusters_t0.ply",
               variant=args.variant)
-    print(f"wrote {out / 'paraview' / 'graph.pvd'} (open it in ParaView) and "
-          f"{out / 'clusters_t0.ply'}")
+    print(f"wrote {out / 'paraview' / 'graph.pvd'} (the graph), "
+          f"{out / 'paraview' / 'surface' / 'surface.pvd'} (its triangles with the surface "
+          f"strain; open them in ParaView) and {out / 'clusters_t0.ply'}")
 
 
 def _editor(args) -> None:

@@ -26,11 +26,13 @@ CONFIG_SECTIONS: dict[str, str] = {
     "graph": "vessel4d.graph.delaunay:GraphSettings",
     "coherence": "vessel4d.graph.coherence:CoherenceSettings",
     "stress": "vessel4d.metrics:StressSettings",
+    "onset": "vessel4d.metrics:OnsetSettings",
 }
 
 #: The sections of the analysis (trajectories -> metrics), in pipeline order: the flags of
 #: ``vessel4d analyze``.
-ANALYSIS_SECTIONS: tuple[str, ...] = ("filter", "cluster", "graph", "coherence", "stress")
+ANALYSIS_SECTIONS: tuple[str, ...] = ("filter", "cluster", "graph", "coherence", "stress",
+                                      "onset")
 
 
 def setting(default: Any, help: str, *, choices: tuple | None = None,

@@ -57,7 +57,7 @@ VALIDATION_TABLES = ["synthetic_validation", "synthetic_validation_supp",
                      "regional_summary", "scf_ablation"]
 VALIDATION_FIGURES = [
     "agreement_displacement_scf", "agreement_stress_scf", "agreement_displacement_no_scf",
-    "agreement_stress_no_scf", "heatmaps", "bulk_control_displacement",
+    "agreement_stress_no_scf", "agreement_strain_scf", "agreement_strain_no_scf", "heatmaps", "bulk_control_displacement",
     "bulk_control_stress", "bulk_stress_histogram", "pulling_maps_displacement",
     "pulling_maps_stress", "regional_bars_displacement", "regional_bars_stress",
     "scf_stress_maps", "gt_regional_response",

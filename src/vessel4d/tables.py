@@ -28,8 +28,9 @@ TAUS_MM = (1.0, 2.0, 3.0)
 #: Table 1's ROI error columns: the paper's (mean absolute over the ROIs) first, then the
 #: signed means (see :func:`vessel4d.validation.roi_errors`).
 ROI_ERROR_COLUMNS = ("displacement_error_mm_abs", "displacement_error_pct_abs",
-                     "stress_bias_mpa_abs", "displacement_error_mm_signed",
-                     "displacement_error_pct_signed", "stress_bias_mpa_signed")
+                     "stress_bias_mpa_abs", "strain_error_abs", "displacement_error_mm_signed",
+                     "displacement_error_pct_signed", "stress_bias_mpa_signed",
+                     "strain_error_signed")
 
 _MAX_MEDIAN = ("max-median ROI {quantity}: the largest over frames of the median over the "
                "ROI's {members} (paper Eq. 11)")
@@ -93,11 +94,19 @@ COLUMN_DEFINITIONS: dict[str, str] = {
     "displacement_error_pct_signed": "mean over the moving ROIs of (d_ours - d_GT) / d_GT (%)",
     "stress_bias_mpa_signed": "mean over the ROIs of s_ours - s_GT (MPa); errors of opposite "
                               "sign cancel",
+    "strain_error_abs": "surface-strain error (ours, not in the paper): mean over the ROIs "
+                        "of |e_ours - e_GT|, e = " + _MAX_MEDIAN.format(
+                            quantity="strain", members="triangles' maximum principal "
+                            "Green-Lagrange strain E1") + ", GT on its mesh's triangles "
+                        "(dimensionless)",
+    "strain_error_signed": "mean over the ROIs of e_ours - e_GT (dimensionless); errors of "
+                           "opposite sign cancel",
     "region": "ROI (R1-R5, docs/synthetic.md)",
     "method": "GT = ground-truth mesh graph; Ours = the analysed trajectories (SCF tracks)",
     "displacement_mm_": "max-median ROI displacement at the pull in the column name (mm)",
     "stress_mpa_": "max-median ROI stress proxy |sigma| at the pull in the column name (MPa)",
-    "metric": "the agreed quantity: max-median ROI displacement or stress proxy",
+    "metric": "the agreed quantity: max-median ROI displacement, stress proxy or maximum "
+              "principal surface strain E1",
     "n_pairs": "ROI x pull pairs in the agreement",
     "slope": "ordinary least-squares slope of Ours against GT",
     "intercept": "ordinary least-squares intercept of Ours against GT (units of the metric)",
@@ -206,7 +215,7 @@ def agreement_pairs(roi_rows: pd.DataFrame, *, variant: str, quantity: str,
     ``"graph_gt"`` (the ground truth carried by the reconstruction's own graph).
     """
     pulls = _pulls(roi_rows).sort_values(["magnitude_mm", "roi"], kind="stable")
-    column = {"displacement": "displacement_mm", "stress": "stress_mpa"}[quantity]
+    column = AGREEMENT_COLUMNS[quantity]
     labels = [f"{r} {m:g}mm" for r, m in zip(pulls["roi"], pulls["magnitude_mm"])]
     return (pulls[f"{reference}_{column}"].to_numpy(), pulls[f"{variant}_{column}"].to_numpy(),
             labels)
@@ -218,31 +227,48 @@ def agreement_pairs(roi_rows: pd.DataFrame, *, variant: str, quantity: str,
 #: its agreement measures the reconstruction alone, without the edge-set difference.
 AGREEMENT_REFERENCES = {"gt": "", "graph_gt": ", GT on the graph"}
 
+#: Table S3's quantities: name -> (per-ROI column suffix, the metric column's label).
+AGREEMENT_QUANTITIES = {"displacement": ("displacement_mm", "Displacement (mm)"),
+                        "stress": ("stress_mpa", "Stress (MPa)"),
+                        "strain": ("strain", "Strain E1 (-)")}
+AGREEMENT_COLUMNS = {name: column for name, (column, _) in AGREEMENT_QUANTITIES.items()}
+
 
 def scf_ablation(roi_rows: pd.DataFrame, *, ddof: int = 0) -> pd.DataFrame:
-    """Table S3: agreement of max-median ROI values with and without SCF, against the
-    paper's ground truth and (where the rows carry it, ``graph_gt_*``) against the ground
+    """Table S3: agreement of max-median ROI values (displacement, stress proxy and, ours,
+    surface strain) with and without SCF, against the paper's ground truth and (where the rows carry it, ``graph_gt_*``) against the ground
     truth on the reconstruction's own graph (:data:`AGREEMENT_REFERENCES`).
 
     ``ddof`` is the Bland-Altman SD's delta degrees of freedom (the paper's numbers
     use the population SD, 0).
     """
     out = []
-    # A reference some trial lacks (older rows, or NaN: motion not known off the surface)
-    # is left out rather than compared over fewer pairs.
-    references = [ref for ref in AGREEMENT_REFERENCES
-                  if {f"{ref}_displacement_mm", f"{ref}_stress_mpa"} <= set(roi_rows.columns)
-                  and roi_rows[[f"{ref}_displacement_mm", f"{ref}_stress_mpa"]].notna().to_numpy().all()]
-    for source, group in _pulls(roi_rows).groupby("source", sort=True):
-        for reference in references:
-            for quantity, unit in (("displacement", "mm"), ("stress", "MPa")):
+    pulls = _pulls(roi_rows)
+
+    def complete(reference, quantities):
+        columns = [f"{prefix}_{AGREEMENT_COLUMNS[quantity]}" for quantity in quantities
+                   for prefix in (reference, "scf", "raw")]
+        return set(columns) <= set(pulls.columns) and pulls[columns].notna().to_numpy().all()
+
+    def available(reference, quantity):
+        # A reference some pair lacks (older rows; NaN: motion not known off the surface)
+        # is left out as a whole, and the strain where an ROI has no triangle, rather
+        # than compared over fewer pairs.
+        return complete(reference, ("displacement", "stress")) and complete(reference,
+                                                                            (quantity,))
+
+    for source, group in pulls.groupby("source", sort=True):
+        for reference in AGREEMENT_REFERENCES:
+            for quantity, (_, metric) in AGREEMENT_QUANTITIES.items():
+                if not available(reference, quantity):
+                    continue
                 for variant, label in (("scf", "w/ SCF"), ("raw", "w/o SCF")):
                     ref, meas, _ = agreement_pairs(group, variant=variant, quantity=quantity,
                                                    reference=reference)
                     slope, intercept, r2 = linear_agreement(ref, meas)
                     bias, lower, upper = bland_altman(ref, meas, ddof=ddof)
                     out.append({"source": source,
-                                "metric": f"{quantity.capitalize()} ({unit})",
+                                "metric": metric,
                                 "condition": label + AGREEMENT_REFERENCES[reference],
                                 "n_pairs": len(ref), "slope": slope, "intercept": intercept,
                                 "r2": r2, "ba_bias": bias, "lower_loa": lower,

@@ -15,13 +15,16 @@ class GraphSettings:
     """Static connectivity (Eq. 5; config section ``graph``)."""
 
     gamma: float = setting(0.25, "keep Delaunay edges with d <= mean + gamma * std")
+    min_face_angle_deg: float = setting(
+        15.0, "surface triangles (for the surface strain) with a smaller interior angle "
+              "are dropped (degrees; their strain amplifies tracking noise ~1/sin(angle))")
 
 # The six vertex pairs of a tetrahedron.
 _TET_PAIRS = np.array([(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)])
 
 
-def delaunay_candidates(points_mm: np.ndarray) -> np.ndarray:
-    """Unique edges of the 3D Delaunay tetrahedralisation.
+def delaunay_simplices(points_mm: np.ndarray) -> np.ndarray:
+    """Tetrahedra of the 3D Delaunay tetrahedralisation.
 
     Parameters
     ----------
@@ -30,8 +33,7 @@ def delaunay_candidates(points_mm: np.ndarray) -> np.ndarray:
 
     Returns
     -------
-    edges : ndarray of int64, shape (E, 2)
-        Unique pairs (i < j), rows sorted lexicographically.
+    simplices : ndarray of int64, shape (S, 4)
 
     Raises
     ------
@@ -53,10 +55,26 @@ def delaunay_candidates(points_mm: np.ndarray) -> np.ndarray:
             f"3D Delaunay failed: the {len(points)} points are degenerate "
             f"(coplanar or duplicated?): {first_line}"
         ) from None
-    pairs = simplices[:, _TET_PAIRS].reshape(-1, 2).astype(np.int64)
+    return simplices.astype(np.int64)
+
+
+def candidate_edges(simplices: np.ndarray, n_points: int) -> np.ndarray:
+    """Unique edges (i < j, rows sorted lexicographically) of tetrahedra, shape (E, 2)."""
+    pairs = np.asarray(simplices, dtype=np.int64)[:, _TET_PAIRS].reshape(-1, 2)
     low, high = np.minimum(pairs[:, 0], pairs[:, 1]), np.maximum(pairs[:, 0], pairs[:, 1])
-    codes = np.unique(low * len(points) + high)
-    return np.stack(np.divmod(codes, len(points)), axis=1)
+    codes = np.unique(low * n_points + high)
+    return np.stack(np.divmod(codes, n_points), axis=1)
+
+
+def delaunay_candidates(points_mm: np.ndarray) -> np.ndarray:
+    """Unique edges of the 3D Delaunay tetrahedralisation (:func:`delaunay_simplices`).
+
+    Returns
+    -------
+    edges : ndarray of int64, shape (E, 2)
+        Unique pairs (i < j), rows sorted lexicographically.
+    """
+    return candidate_edges(delaunay_simplices(points_mm), len(points_mm))
 
 
 @dataclass(frozen=True)

@@ -13,8 +13,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 #: Dimensions whose length is fixed by definition.
-FIXED_DIM_SIZES = {"xyz": 3, "rgb": 3, "endpoint": 2, "quaternion": 4, "corner": 3,
-                   "row": 3, "col": 3, "wh": 2, "uv": 2, "box": 4}
+FIXED_DIM_SIZES = {"xyz": 3, "rgb": 3, "endpoint": 2, "principal": 2, "quaternion": 4,
+                   "corner": 3, "row": 3, "col": 3, "wh": 2, "uv": 2, "box": 4}
 
 
 @dataclass(frozen=True)
@@ -118,7 +118,7 @@ CLUSTERS = FormatSpec(
 
 GRAPH = FormatSpec(
     name="graph",
-    version="1.0.0",
+    version="2.0.0",  # 2.0: faces
     doc="Fixed edge graph on the cluster centroids at t = 0 (pruned Delaunay, optionally curated).",
     datasets=(
         _d("rest_positions", ("vertex", "xyz"), "mm", "float64", "vertex positions x_k(0)"),
@@ -126,6 +126,9 @@ GRAPH = FormatSpec(
         _d("edges", ("edge", "endpoint"), "1", "int32",
            "vertex index pairs (i < j), rows sorted lexicographically"),
         _d("rest_lengths", ("edge",), "mm", "float64", "edge lengths at t = 0"),
+        _d("faces", ("face", "corner"), "1", "int32",
+           "surface triangles: Delaunay triangles whose three sides are edges (rows "
+           "ascending, sorted; params faces_method, min_face_angle_deg)"),
     ),
     attrs={
         "candidate_edges": "number of unique Delaunay candidate edges",
@@ -134,12 +137,13 @@ GRAPH = FormatSpec(
         "length_threshold_mm": "pruning threshold mean + gamma * std",
         "curated": "whether a curation file was applied",
         "curation_summary": "JSON: what the curation removed",
+        "faces_vertex_coverage": "fraction of the vertices on at least one surface triangle",
     },
 )
 
 TRACKS = FormatSpec(
     name="tracks",
-    version="1.0.0",
+    version="2.0.0",  # 2.0: faces
     doc="Vertex trajectories on the locked graph, raw and spatial-coherence filtered.",
     datasets=(
         _d("time_s", ("frame",), "s", "float64", "frame times"),
@@ -150,6 +154,8 @@ TRACKS = FormatSpec(
         _d("present", ("frame", "vertex"), "1", "bool",
            "vertex had at least one valid member primitive in the frame"),
         _d("edges", ("edge", "endpoint"), "1", "int32", "locked edge list (graph artifact)"),
+        _d("faces", ("face", "corner"), "1", "int32",
+           "locked surface triangles (graph artifact)"),
         _d("cluster_ids", ("vertex",), "1", "int32", "cluster id of each vertex"),
     ),
 )
@@ -172,22 +178,41 @@ _VARIANT_DATASETS = (
     ("whole_displacement_median_mm", ("frame",), "mm", "float64",
      "median displacement magnitude over all vertices"),
     ("whole_stress_median_mpa", ("frame",), "MPa", "float64", "median |sigma_e| over all edges"),
+    ("principal_strains", ("frame", "face", "principal"), "1", "float64",
+     "principal Green-Lagrange strains E1 >= E2 of each surface triangle"),
+    ("area_ratio", ("frame", "face"), "1", "float64",
+     "triangle area over its area at t = 0"),
+    ("strain_median", ("roi", "frame"), "1", "float64",
+     "median over ROI triangles (all three vertices inside) of E1; NaN: no triangle"),
+    ("max_median_max_principal_strain", ("roi",), "1", "float64",
+     "temporal maximum of strain_median (NaN: no triangle)"),
+    ("strain_peak_frame", ("roi",), "1", "int64", "first frame of that maximum (-1: none)"),
+    ("whole_strain_median", ("frame",), "1", "float64", "median E1 over all triangles"),
 )
 
 METRICS = FormatSpec(
     name="metrics",
-    version="1.0.0",
-    doc="Edge stretch, stress proxy and ROI summaries, for the raw and the SCF tracks.",
+    version="2.0.0",  # 2.0: surface strain
+    doc="Edge stretch, stress proxy, surface strain and ROI summaries, for the raw and the "
+        "SCF tracks.",
     datasets=(
         _d("time_s", ("frame",), "s", "float64", "frame times"),
         _d("edges", ("edge", "endpoint"), "1", "int32", "locked edge list"),
         _d("rest_positions", ("vertex", "xyz"), "mm", "float64", "vertex positions at t = 0"),
         _d("roi_names", ("roi",), "1", "str", "ROI short names"),
         _d("roi_labels", ("roi",), "1", "str", "ROI human-readable labels"),
-        _d("roi_centers_mm", ("roi", "xyz"), "mm", "float64", "ROI sphere centres"),
-        _d("roi_radius_mm", ("roi",), "mm", "float64", "ROI sphere radii"),
-        _d("roi_membership", ("roi", "vertex"), "1", "bool", "vertex inside the ROI sphere at t = 0"),
+        _d("roi_centers_mm", ("roi", "xyz"), "mm", "float64",
+           "ROI sphere centres (a vertex set: its positions' centroid)"),
+        _d("roi_radius_mm", ("roi",), "mm", "float64",
+           "ROI sphere radii (a vertex set: the sphere about the centroid holding them)"),
+        _d("roi_is_vertex_set", ("roi",), "1", "bool",
+           "membership by listed vertices (vertices_mm) rather than by the sphere"),
+        _d("roi_membership", ("roi", "vertex"), "1", "bool",
+           "vertex in the ROI at t = 0 (inside the sphere, or listed)"),
         _d("roi_edge_counts", ("roi",), "1", "int64", "edges with both endpoints in the ROI"),
+        _d("faces", ("face", "corner"), "1", "int32", "locked surface triangles"),
+        _d("roi_face_counts", ("roi",), "1", "int64",
+           "surface triangles with all three vertices in the ROI"),
     )
     + tuple(
         _d(f"{variant}/{name}", dims, unit, dtype, f"{doc} ({variant} tracks)")
@@ -198,6 +223,9 @@ METRICS = FormatSpec(
         "primary_variant": "tracks variant reported in the CSV tables (scf or raw)",
         "peak_frame": "whole-vessel peak frame: argmax of the primary variant's "
         "whole_displacement_median_mm",
+        "onset_frame": "automatic pullback onset frame (only with onset.auto_onset; -1: "
+        "none found)",
+        "onset_s": "its time (s; NaN: none found)",
     },
 )
 

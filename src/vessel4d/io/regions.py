@@ -7,6 +7,11 @@ ROI file (``resources/rois/*.yaml``)::
         label: M1 mid segment    # human label, used in figures
         center_mm: [0.0, 0.0, 0.0]
         radius_mm: 3.0
+      - name: B1                 # or a hand-picked vertex set (the paper's benchtop ROIs):
+        vertices_mm:             # rest positions (t = 0) of graph vertices, matched to the
+          - [1.2, 3.4, 5.6]      # nearest vertex like a curation file's entries
+          - [1.9, 3.1, 5.2]
+        tolerance_mm: 0.5        # optional: max distance from a position to its vertex
 
 Curation file (``resources/curation/<trial>.yaml``), every key optional::
 
@@ -35,17 +40,49 @@ import yaml
 from vessel4d.errors import InputError
 from vessel4d.graph.curation import Curation
 
-_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
+_ROI_KEYS = {"name", "label", "center_mm", "radius_mm", "vertices_mm", "tolerance_mm"}
 
 
 @dataclass(frozen=True)
 class Roi:
-    """A spherical region of interest on the t = 0 graph (mm)."""
+    """A region of interest on the t = 0 graph (mm): a sphere, or a set of vertices.
+
+    A vertex-set ROI (``vertices_mm`` not empty) holds the rest positions of its
+    vertices, each matched to the nearest graph vertex within ``tolerance_mm``; its
+    ``center_mm`` and ``radius_mm`` are then the positions' centroid and the radius of
+    the sphere about it that holds them (at least ``tolerance_mm``), for display only.
+    """
 
     name: str
     label: str
     center_mm: tuple[float, float, float]
     radius_mm: float
+    vertices_mm: tuple[tuple[float, float, float], ...] = ()
+    tolerance_mm: float = 0.5
+
+    @property
+    def is_vertex_set(self) -> bool:
+        """Whether membership is by listed vertices rather than by the sphere."""
+        return bool(self.vertices_mm)
+
+
+def vertex_set_roi(name: str, vertices_mm, *, label: str | None = None,
+                   tolerance_mm: float = 0.5) -> Roi:
+    """A vertex-set :class:`Roi` with its display centre and radius."""
+    positions = np.asarray(vertices_mm, dtype=np.float64).reshape(-1, 3)
+    center = positions.mean(axis=0)
+    radius = max(float(np.linalg.norm(positions - center, axis=1).max()), tolerance_mm)
+    return Roi(name, label or name, tuple(center.tolist()), radius,
+               tuple(tuple(row) for row in positions.tolist()), float(tolerance_mm))
+
+
+def _positive_number(value, path: Path, field: str):
+    # bool is an int in Python: `radius_mm: true` must not count as 1 mm.
+    if isinstance(value, bool) or not isinstance(value, (int, float)) \
+            or not math.isfinite(value) or value <= 0:
+        raise InputError(f"{path}: {field} must be a positive finite number (mm), got {value!r}")
+    return float(value)
 
 
 def _load_yaml(path: Path, what: str):
@@ -90,22 +127,45 @@ def read_rois(path: str | os.PathLike) -> list[Roi]:
     for k, entry in enumerate(doc["rois"]):
         where = f"rois[{k}]"
         if not isinstance(entry, dict):
-            raise InputError(f"{path}: {where} must be a mapping with name, center_mm, radius_mm")
-        missing = [key for key in ("name", "center_mm", "radius_mm") if key not in entry]
-        if missing:
-            raise InputError(f"{path}: {where} is missing {', '.join(missing)}")
+            raise InputError(f"{path}: {where} must be a mapping with name and either "
+                             f"center_mm + radius_mm or vertices_mm")
+        if "name" not in entry:
+            raise InputError(f"{path}: {where} is missing name")
+        unknown = sorted(set(entry) - _ROI_KEYS)
+        if unknown:
+            raise InputError(f"{path}: {where} has unknown keys {unknown} (expected some of "
+                             f"{sorted(_ROI_KEYS)})")
         name = str(entry["name"])
-        if not _NAME.match(name):
+        if not _NAME.fullmatch(name):
             raise InputError(f"{path}: {where}.name {name!r} must be letters, digits, '_', '.', '-'")
         if name in seen:
             raise InputError(f"{path}: ROI name {name!r} appears twice")
         seen.add(name)
+        label = str(entry.get("label", name))
+        if "vertices_mm" in entry:
+            sphere = [key for key in ("center_mm", "radius_mm") if key in entry]
+            if sphere:
+                raise InputError(f"{path}: {where} ({name}) has vertices_mm and "
+                                 f"{', '.join(sphere)}: give a sphere or a vertex set, not both")
+            listed = entry["vertices_mm"]
+            if not isinstance(listed, list) or not listed:
+                raise InputError(f"{path}: {where}.vertices_mm must be a non-empty list of "
+                                 f"[x, y, z] rest positions (mm), got {listed!r}")
+            positions = [_vector(v, path, f"{where}.vertices_mm[{i}]")
+                         for i, v in enumerate(listed)]
+            tolerance = _positive_number(entry.get("tolerance_mm", 0.5), path,
+                                         f"{where}.tolerance_mm")
+            rois.append(vertex_set_roi(name, positions, label=label, tolerance_mm=tolerance))
+            continue
+        missing = [key for key in ("center_mm", "radius_mm") if key not in entry]
+        if missing:
+            raise InputError(f"{path}: {where} is missing {', '.join(missing)} (or give "
+                             f"vertices_mm)")
+        if "tolerance_mm" in entry:
+            raise InputError(f"{path}: {where}.tolerance_mm applies to vertices_mm only")
         center = _vector(entry["center_mm"], path, f"{where}.center_mm")
-        radius = entry["radius_mm"]
-        if not isinstance(radius, (int, float)) or not math.isfinite(radius) or radius <= 0:
-            raise InputError(f"{path}: {where}.radius_mm must be a positive number (mm), "
-                             f"got {radius!r}")
-        rois.append(Roi(name, str(entry.get("label", name)), tuple(center.tolist()), float(radius)))
+        radius = _positive_number(entry["radius_mm"], path, f"{where}.radius_mm")
+        rois.append(Roi(name, label, tuple(center.tolist()), radius))
     return rois
 
 
@@ -266,7 +326,7 @@ def write_rois(path: str | os.PathLike, rois: list[Roi], *, header: str = "",
         raise InputError(f"{path}: an ROI file needs at least one ROI")
     names = [roi.name for roi in rois]
     for name in names:
-        if not _NAME.match(name):
+        if not _NAME.fullmatch(name):
             raise InputError(f"{path}: ROI name {name!r} must be letters, digits, '_', '.', '-'")
     if len(set(names)) != len(names):
         raise InputError(f"{path}: ROI names must be unique, got {names}")
@@ -275,6 +335,11 @@ def write_rois(path: str | os.PathLike, rois: list[Roi], *, header: str = "",
         if not (math.isfinite(roi.radius_mm) and roi.radius_mm > 0):
             raise InputError(f"{path}: ROI {roi.name}: radius_mm must be positive, "
                              f"got {roi.radius_mm!r}")
+        if roi.is_vertex_set:
+            entries.append({"name": roi.name, "label": roi.label,
+                            "vertices_mm": [_rounded(v, decimals) for v in roi.vertices_mm],
+                            "tolerance_mm": round(float(roi.tolerance_mm), decimals)})
+            continue
         entries.append({"name": roi.name, "label": roi.label,
                         "center_mm": _rounded(roi.center_mm, decimals),
                         "radius_mm": round(float(roi.radius_mm), decimals)})

@@ -97,9 +97,10 @@ def write_vtk_series(
     vertices : ndarray, shape (T, K, 3)
         Vertex positions per frame in millimetres (world frame), finite; written
         as Float64 points.
-    edges : ndarray of int, shape (E, 2)
-        Vertex index pairs in [0, K); written as E two-point lines (Int64
-        connectivity and offsets), cell e being edge e.
+    edges : ndarray of int, shape (E, 2) or (F, 3)
+        Vertex index pairs in [0, K), written as E two-point lines, or vertex index
+        triples, written as F triangles (polys); Int64 connectivity and offsets, cell
+        e being row e.
     point_data : dict of str to ndarray, optional
         Per-vertex arrays, each shaped (T, K) (scalar) or (T, K, 3) (vector),
         e.g. ``{"displacement_mm": x - x[0], "displacement_magnitude_mm": d}``.
@@ -107,7 +108,7 @@ def write_vtk_series(
         as float32); integer and boolean arrays are stored as integers (bool as
         UInt8). Units are those of the caller (name them in the array name).
     cell_data : dict of str to ndarray, optional
-        Per-edge arrays, each shaped (T, E), e.g. ``{"stretch": lam,
+        Per-cell (edge or triangle) arrays, each shaped (T, E), e.g. ``{"stretch": lam,
         "abs_stress_mpa": np.abs(sigma)}``; same dtype rules as ``point_data``.
     prefix : str, default "graph"
         Base name of the files: ``<prefix>.pvd`` and ``<prefix>_<frame>.vtp``.
@@ -149,8 +150,9 @@ def write_vtk_series(
     n_frames = time_s.shape[0]
     width = len(str(n_frames))
     names = [f"{prefix}_{t:0{width}d}.vtp" for t in range(n_frames)]
+    corners = edges.shape[1]
     connectivity = edges.astype("<i8").ravel()
-    offsets = np.arange(2, 2 * edges.shape[0] + 1, 2, dtype="<i8")
+    offsets = np.arange(corners, corners * edges.shape[0] + 1, corners, dtype="<i8")
     lines = (_data_array("connectivity", connectivity, 1)
              + _data_array("offsets", offsets, 1))
 
@@ -161,7 +163,7 @@ def write_vtk_series(
         os.chmod(tmp, 0o777 & ~current_umask())
         for t, name in enumerate(names):
             text = _polydata_xml(
-                time_s[t], vertices[t], lines, edges.shape[0],
+                time_s[t], vertices[t], lines, edges.shape[0], corners,
                 [(n, a[t]) for n, a in point_arrays],
                 [(n, a[t]) for n, a in cell_arrays])
             # Non-ASCII array names become character references: the file stays ASCII.
@@ -223,8 +225,9 @@ def _check_series(time_s, vertices, edges, point_data, cell_data, prefix):
     edges = np.asarray(edges)
     if edges.dtype.kind not in "iu":
         raise InputError(f"edges: dtype {edges.dtype}, expected an integer array of shape (E, 2)")
-    if edges.ndim != 2 or edges.shape[1] != 2:
-        raise InputError(f"edges: shape {edges.shape}, expected (E, 2) vertex index pairs")
+    if edges.ndim != 2 or edges.shape[1] not in (2, 3):
+        raise InputError(f"edges: shape {edges.shape}, expected (E, 2) vertex index pairs "
+                         "or (F, 3) triangles")
     if edges.size and (edges.min() < 0 or edges.max() >= n_vertices):
         raise InputError(
             f"edges: vertex indices must lie in [0, {n_vertices}) (K = {n_vertices} vertices), "
@@ -314,7 +317,10 @@ def _attribute_block(tag: str, arrays) -> str:
     return f"      <{tag}>\n{body}      </{tag}>\n"
 
 
-def _polydata_xml(time_value, points, lines, n_edges, point_arrays, cell_arrays) -> str:
+def _polydata_xml(time_value, points, cells, n_cells, corners, point_arrays,
+                  cell_arrays) -> str:
+    n_lines, n_polys = (n_cells, 0) if corners == 2 else (0, n_cells)
+    tag = "Lines" if corners == 2 else "Polys"
     return (
         '<?xml version="1.0"?>\n'
         '<VTKFile type="PolyData" version="1.0" byte_order="LittleEndian" header_type="UInt64">\n'
@@ -323,15 +329,15 @@ def _polydata_xml(time_value, points, lines, n_edges, point_arrays, cell_arrays)
         + _data_array("TimeValue", np.array([time_value], dtype="<f8"), 1, "      ", 1)
         + "    </FieldData>\n"
         f'    <Piece NumberOfPoints="{points.shape[0]}" NumberOfVerts="0" '
-        f'NumberOfLines="{n_edges}" NumberOfStrips="0" NumberOfPolys="0">\n'
+        f'NumberOfLines="{n_lines}" NumberOfStrips="0" NumberOfPolys="{n_polys}">\n'
         + _attribute_block("PointData", point_arrays)
         + _attribute_block("CellData", cell_arrays)
         + "      <Points>\n"
         + _data_array("Points", points, 3)
         + "      </Points>\n"
-        "      <Lines>\n"
-        + lines
-        + "      </Lines>\n"
+        f"      <{tag}>\n"
+        + cells
+        + f"      </{tag}>\n"
         "    </Piece>\n"
         "  </PolyData>\n"
         "</VTKFile>\n"

@@ -119,6 +119,7 @@ properties:
     additionalProperties: false
     properties:
       gamma: {type: number}
+      min_face_angle_deg: {type: number, minimum: 0, exclusiveMaximum: 60}
     # defaults: the settings dataclass (vessel4d.settings.CONFIG_SECTIONS)
   auto_curation:
     type: object
@@ -162,6 +163,15 @@ properties:
     properties:
       youngs_modulus_mpa: {type: number, exclusiveMinimum: 0}
       poisson_ratio: {type: number, minimum: -1, maximum: 0.5}
+    # defaults: the settings dataclass (vessel4d.settings.CONFIG_SECTIONS)
+  onset:
+    type: object
+    additionalProperties: false
+    properties:
+      auto_onset: {type: boolean}
+      baseline_frames: {type: integer, minimum: 2}
+      noise_k: {type: number, exclusiveMinimum: 0}
+      min_frames: {type: integer, minimum: 1}
     # defaults: the settings dataclass (vessel4d.settings.CONFIG_SECTIONS)
   metrics:
     type: object

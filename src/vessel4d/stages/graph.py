@@ -11,7 +11,9 @@ import numpy as np
 from vessel4d.errors import InputError
 from vessel4d.graph.clustering import ClusterSettings, dbscan_within_groups, kmeans_color_groups
 from vessel4d.graph.curation import apply_curation
-from vessel4d.graph.delaunay import GraphSettings, delaunay_candidates, prune_edges
+from vessel4d.graph.delaunay import (GraphSettings, candidate_edges, delaunay_simplices,
+                                     prune_edges)
+from vessel4d.graph.surface import FACES_METHOD, restrict_faces, surface_faces
 from vessel4d.graph.filtering import FilterSettings, filter_primitives
 from vessel4d.graph.tracking import track_clusters
 from vessel4d.io import read_artifact, write_artifact
@@ -105,29 +107,46 @@ def cluster_trajectories(
 
 
 def build_graph(trajectories: PathLike, clusters: PathLike, out: PathLike, *,
-                gamma: float = GraphSettings.gamma) -> None:
-    """Cluster centroids at t = 0 and their pruned Delaunay graph (``graph`` artifact)."""
+                gamma: float = GraphSettings.gamma,
+                min_face_angle_deg: float = GraphSettings.min_face_angle_deg) -> None:
+    """Cluster centroids at t = 0, their pruned Delaunay graph and its surface triangles
+    (:func:`vessel4d.graph.surface.surface_faces`) as a ``graph`` artifact."""
     positions = _primitives_at_t0(trajectories)["positions"]
     cl = read_artifact(clusters, "clusters")
     rest, _ = track_clusters(positions[None], cl["labels"], valid=cl["valid"][:1])
     rest = rest[0]
-    pruning = prune_edges(rest, delaunay_candidates(rest), gamma=gamma)
-    log.info("Delaunay: %d candidate edges, kept %d (d <= %.3f mm)", pruning.n_candidates,
-             len(pruning.edges), pruning.threshold_mm)
-    _write_graph(out, rest, np.arange(len(rest)), pruning.edges,
-                 params={"gamma": gamma}, inputs={"trajectories": trajectories,
-                                                  "clusters": clusters},
+    try:
+        simplices = delaunay_simplices(rest)
+    except ValueError as exc:
+        raise InputError(f"{clusters}: the {len(rest)} cluster centroids at t = 0 give no "
+                         f"graph: {exc}") from None
+    pruning = prune_edges(rest, candidate_edges(simplices, len(rest)), gamma=gamma)
+    faces = surface_faces(rest, simplices, pruning.edges, min_angle_deg=min_face_angle_deg)
+    log.info("Delaunay: %d candidate edges, kept %d (d <= %.3f mm); %d surface triangles "
+             "(min angle %g deg)", pruning.n_candidates, len(pruning.edges),
+             pruning.threshold_mm, len(faces), min_face_angle_deg)
+    _write_graph(out, rest, np.arange(len(rest)), pruning.edges, faces,
+                 params={"gamma": gamma, "min_face_angle_deg": min_face_angle_deg,
+                         "faces_method": FACES_METHOD},
+                 inputs={"trajectories": trajectories, "clusters": clusters},
                  attrs={"candidate_edges": pruning.n_candidates,
                         "length_mean_mm": pruning.mean_mm, "length_std_mm": pruning.std_mm,
                         "length_threshold_mm": pruning.threshold_mm, "curated": False})
 
 
-def _write_graph(out, rest, cluster_ids, edges, *, params, inputs, attrs):
+def _write_graph(out, rest, cluster_ids, edges, faces, *, params, inputs, attrs):
     edges = np.asarray(edges, dtype=np.int64)
+    covered = np.zeros(len(rest), dtype=bool)
+    covered[np.asarray(faces, dtype=np.int64).ravel()] = True
+    attrs = {**attrs, "faces_vertex_coverage": float(covered.mean())}
+    if covered.mean() < 0.5:
+        log.warning("%s: only %.0f%% of the vertices are on a surface triangle: the surface "
+                    "strain covers little of the vessel", out, 100 * covered.mean())
     write_artifact(
         out, "graph",
         {"rest_positions": rest, "cluster_ids": cluster_ids, "edges": edges,
-         "rest_lengths": np.linalg.norm(rest[edges[:, 0]] - rest[edges[:, 1]], axis=1)},
+         "rest_lengths": np.linalg.norm(rest[edges[:, 0]] - rest[edges[:, 1]], axis=1),
+         "faces": np.asarray(faces, dtype=np.int64).reshape(-1, 3)},
         params=params, inputs=inputs, attrs=attrs,
     )
 
@@ -136,6 +155,7 @@ def curate_graph(graph_path: PathLike, out: PathLike, *, curation: PathLike | No
     """Apply a position-keyed curation file once at t = 0 (or none) and lock the topology."""
     g = read_artifact(graph_path, "graph")
     rest, edges, cluster_ids = g["rest_positions"], g["edges"], g["cluster_ids"]
+    faces = g["faces"]
     inputs = {"graph": graph_path}
     attrs = {key: g.attrs[key] for key in
              ("candidate_edges", "length_mean_mm", "length_std_mm", "length_threshold_mm")}
@@ -143,11 +163,15 @@ def curate_graph(graph_path: PathLike, out: PathLike, *, curation: PathLike | No
         result = apply_curation(rest, edges, read_curation(curation))
         log.info("curation %s: %s", curation, result.summary)
         kept, edges, summary = result.kept_vertices, result.edges, result.summary
+        faces = restrict_faces(faces, kept, edges, len(rest))
         inputs["curation"] = curation
     else:
         log.info("no curation file: graph used as built")
         kept, summary = np.arange(len(rest)), {}
     attrs.update(curated=bool(curation), curation_summary=summary)
-    _write_graph(out, rest[kept], cluster_ids[kept], edges,
-                 params={"curation": os.fspath(curation) if curation else None},
+    log.info("%d surface triangles locked", len(faces))
+    _write_graph(out, rest[kept], cluster_ids[kept], edges, faces,
+                 params={"curation": os.fspath(curation) if curation else None,
+                         "faces_method": g.params.get("faces_method", FACES_METHOD),
+                         "min_face_angle_deg": g.params.get("min_face_angle_deg")},
                  inputs=inputs, attrs=attrs)

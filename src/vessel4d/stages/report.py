@@ -69,9 +69,13 @@ def validation_figures(metrics_paths: Sequence[PathLike], tracks_paths: Sequence
     out = Path(out_dir)
     per_roi = pd.concat([pd.read_csv(p) for p in roi_tables], ignore_index=True)
     source = ", ".join(sorted(set(per_roi["source"])))
-    for quantity, unit in (("displacement", "mm"), ("stress", "MPa")):
+    # The surface strain E1 is ours (not in the paper).
+    for quantity, unit in (("displacement", "mm"), ("stress", "MPa"), ("strain", "-")):
         for variant, suffix, label in (("scf", "scf", "with SCF"), ("raw", "no_scf", "without SCF")):
             ref, meas, labels = tables.agreement_pairs(per_roi, variant=variant, quantity=quantity)
+            finite = np.isfinite(ref) & np.isfinite(meas)  # an ROI without triangles
+            ref, meas = ref[finite], meas[finite]
+            labels = [text for text, ok in zip(labels, finite) if ok]
             # agreement_pairs' labels are "<roi> <magnitude>mm": colour by ROI, mark by pull.
             roi, pull = zip(*(text.split(" ", 1) for text in labels))
             figures.plot_agreement(

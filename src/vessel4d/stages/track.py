@@ -44,7 +44,8 @@ def track_graph(
     write_artifact(
         out, "tracks",
         {"time_s": traj["time_s"], "raw/vertices": raw, "scf/vertices": filtered,
-         "present": present, "edges": edges, "cluster_ids": cluster_ids},
+         "present": present, "edges": edges, "faces": g["faces"],
+         "cluster_ids": cluster_ids},
         params={"alpha": alpha, "kappa": kappa, "iterations": iterations, "robust": robust,
                 "eps": eps},
         inputs={"trajectories": trajectories, "clusters": clusters, "graph": graph_path},

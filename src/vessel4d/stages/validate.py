@@ -35,8 +35,9 @@ def validate_trial(
 
     Writes one row (``out_csv``: condition, magnitude, geometric metrics at the last
     frame, temporal disagreement, P/R/F at 1, 2, 3 mm, ROI errors of the primary
-    variant, median and 90th percentile of its |sigma_e| over the graph edges at the
-    last frame) and the per-ROI max-median table (``out_rois_csv``: GT, raw and SCF, and
+    variant (displacement, stress proxy, surface strain), median and 90th percentile
+    of its |sigma_e| over the graph edges at the last frame) and the per-ROI max-median table (``out_rois_csv``: displacement, stress
+    proxy and max principal strain of GT (its mesh's triangles), raw and SCF, and
     the ground truth on the graph's own vertices and edges, ``graph_gt_*``:
     :func:`vessel4d.validation.trial.gt_on_graph_roi_max_medians`; NaN where the trial's
     true motion is not known away from its surface samples).
@@ -51,6 +52,10 @@ def validate_trial(
     names = list(result["roi_names"])
     if names != [r.name for r in rois]:
         raise InputError(f"{metrics_path}: ROIs {names} differ from {rois_path}")
+    listed = [r.name for r in rois if r.is_vertex_set]
+    if listed:
+        raise InputError(f"{rois_path}: ROIs {listed} are vertex sets; the ground truth on "
+                         f"the phantom's mesh needs sphere ROIs (center_mm, radius_mm)")
     if len(tr["time_s"]) != len(gt["time_s"]):
         raise InputError(f"{tracks}: {len(tr['time_s'])} frames, but {gt_path} has "
                          f"{len(gt['time_s'])}")
@@ -64,16 +69,21 @@ def validate_trial(
         poisson_ratio=poisson_ratio)
     true_vertices = vt.true_trajectories(result["rest_positions"], gt.attrs["condition"],
                                          gt.attrs["magnitude_mm"], gt["surface/points"])
+    gt_strain = vt.gt_roi_max_median_strains(gt["mesh/vertices"], gt["mesh/faces"], rois)
     if true_vertices is None:
         log.warning("%s: the condition's known motion does not reproduce the ground truth's "
                     "samples: no ground truth on the graph (graph_gt_* columns NaN)", gt_path)
-        graph_disp = graph_stress = np.full(len(names), np.nan)
+        graph_disp = graph_stress = graph_strain = np.full(len(names), np.nan)
     else:
         graph_disp, graph_stress = vt.gt_on_graph_roi_max_medians(
             true_vertices, result["edges"], result["roi_membership"],
             youngs_modulus_mpa=youngs_modulus_mpa, poisson_ratio=poisson_ratio)
+        graph_strain = vt.roi_max_median_strains(true_vertices, result["faces"],
+                                                 result["roi_membership"])
     row.update(vt.roi_errors(gt_disp, result[f"{variant}/max_median_displacement_mm"],
-                             gt_stress, result[f"{variant}/max_median_stress_mpa"]))
+                             gt_stress, result[f"{variant}/max_median_stress_mpa"],
+                             gt_strain=gt_strain,
+                             strain=result[f"{variant}/max_median_max_principal_strain"]))
     # The bulk control's statistic (Fig. 5): a rigid motion should leave every edge unloaded.
     last_stress = np.abs(result[f"{variant}/edge_stress_mpa"][-1])
     row.update({"edge_stress_median_mpa": float(np.median(last_stress)),
@@ -90,6 +100,10 @@ def validate_trial(
         "raw_stress_mpa": result["raw/max_median_stress_mpa"],
         "graph_gt_displacement_mm": graph_disp,
         "graph_gt_stress_mpa": graph_stress,
+        "gt_strain": gt_strain,
+        "scf_strain": result["scf/max_median_max_principal_strain"],
+        "raw_strain": result["raw/max_median_max_principal_strain"],
+        "graph_gt_strain": graph_strain,
     })
     log.info("validation (%s, %s tracks): CD %.3f mm, precision@1mm %.3f, displacement "
              "error %.3f mm (mean absolute over the ROIs)", source, variant, row["cd_mm"],

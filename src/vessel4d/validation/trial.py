@@ -106,6 +106,54 @@ def _roi_max_medians(vertices, edges, named_members, *, youngs_modulus_mpa, pois
     return np.array(disp), np.array(sigma)
 
 
+def roi_max_median_strains(vertices: np.ndarray, faces: np.ndarray,
+                           roi_membership: np.ndarray) -> np.ndarray:
+    """Max-median ROI surface strain (median E1 over the ROI's triangles, temporal max).
+
+    Parameters
+    ----------
+    vertices : ndarray, shape (T, K, 3)
+        Vertex trajectories (mm).
+    faces : ndarray of int, shape (F, 3)
+        Surface triangles.
+    roi_membership : ndarray of bool, shape (R, K)
+        ROI members among the vertices.
+
+    Returns
+    -------
+    strain : ndarray, shape (R,)
+        Dimensionless; NaN for an ROI without a triangle.
+    """
+    e1 = metrics.surface_strain(vertices, faces)[0][..., 0]
+    return np.array([
+        metrics.max_median_or_nan(metrics.roi_strain(e1, faces, np.flatnonzero(member)))[0]
+        for member in np.asarray(roi_membership, dtype=bool)])
+
+
+def gt_roi_max_median_strains(mesh_vertices: np.ndarray, mesh_faces: np.ndarray,
+                              rois) -> np.ndarray:
+    """Ground-truth max-median ROI surface strain on the mesh's own triangles.
+
+    ROI membership as in :func:`gt_roi_max_medians` (mesh vertices within each sphere
+    at t = 0); the same definitions as the reconstruction's
+    (:func:`vessel4d.metrics.surface_strain`, :func:`vessel4d.metrics.roi_strain`).
+
+    Parameters
+    ----------
+    mesh_vertices : ndarray, shape (T, V, 3)
+    mesh_faces : ndarray of int, shape (F, 3)
+    rois : sequence of objects with ``center_mm``, ``radius_mm``
+
+    Returns
+    -------
+    strain : ndarray, shape (R,)
+    """
+    rest = np.asarray(mesh_vertices)[0]
+    membership = [np.linalg.norm(rest - np.asarray(roi.center_mm, float), axis=1)
+                  <= roi.radius_mm for roi in rois]
+    return roi_max_median_strains(mesh_vertices, mesh_faces, np.array(membership))
+
+
 def true_trajectories(points_mm: np.ndarray, condition: str, magnitude_mm: float,
                       gt_points: np.ndarray, *, tolerance_mm: float = 0.01) -> np.ndarray | None:
     """The synthetic phantom's known deformation evaluated at arbitrary rest points.
@@ -181,7 +229,9 @@ def gt_on_graph_roi_max_medians(true_vertices: np.ndarray, edges: np.ndarray,
 
 
 def roi_errors(gt_displacement: np.ndarray, displacement: np.ndarray,
-               gt_stress: np.ndarray, stress: np.ndarray) -> dict[str, float]:
+               gt_stress: np.ndarray, stress: np.ndarray, *,
+               gt_strain: np.ndarray | None = None,
+               strain: np.ndarray | None = None) -> dict[str, float]:
     """Condition-level ROI errors (Ours - GT), aggregated over the ROIs.
 
     Per ROI the displacement error is ``d_ours - d_gt`` (mm) and in percent of
@@ -191,14 +241,16 @@ def roi_errors(gt_displacement: np.ndarray, displacement: np.ndarray,
     its per-ROI errors in Table S2 are mostly negative) and as the **signed mean**
     (``..._signed``; errors of opposite sign cancel). Percentages are undefined for an
     ROI that does not move in the ground truth (d_gt = 0); they are averaged over the
-    ROIs that do (NaN if none does).
+    ROIs that do (NaN if none does). With ``gt_strain`` and ``strain`` (max-median
+    E1), the strain error ``e_ours - e_gt`` is aggregated the same way over the ROIs
+    where both are defined (``strain_error_abs``, ``strain_error_signed``; NaN if none).
     """
     gt_displacement = np.asarray(gt_displacement, dtype=float)
     d_err = np.asarray(displacement) - gt_displacement
     moving = gt_displacement > 0
     d_pct = 100.0 * d_err[moving] / gt_displacement[moving]
     s_err = np.asarray(stress) - np.asarray(gt_stress)
-    return {
+    out = {
         "displacement_error_mm_abs": float(np.abs(d_err).mean()),
         "displacement_error_mm_signed": float(d_err.mean()),
         "displacement_error_pct_abs": float(np.abs(d_pct).mean()) if moving.any() else float("nan"),
@@ -206,3 +258,11 @@ def roi_errors(gt_displacement: np.ndarray, displacement: np.ndarray,
         "stress_bias_mpa_abs": float(np.abs(s_err).mean()),
         "stress_bias_mpa_signed": float(s_err.mean()),
     }
+    if (gt_strain is None) != (strain is None):
+        raise ValueError("roi_errors: give both gt_strain and strain, or neither")
+    if strain is not None:
+        e_err = np.asarray(strain, dtype=float) - np.asarray(gt_strain, dtype=float)
+        e_err = e_err[np.isfinite(e_err)]
+        out["strain_error_abs"] = float(np.abs(e_err).mean()) if e_err.size else float("nan")
+        out["strain_error_signed"] = float(e_err.mean()) if e_err.size else float("nan")
+    return out
