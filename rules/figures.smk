@@ -100,6 +100,26 @@ rule roi_timeseries:
         "../workflow/scripts/roi_timeseries.py"
 
 
+rule roi_locations:
+    input:
+        metrics=results_path("trials/{trial}/metrics.h5"),
+    output:
+        figure=report(
+            results_path("trials/{trial}/roi_locations.png"),
+            caption="../workflow/report/figures/roi_locations.rst",
+            category="Trials",
+            subcategory="{trial}",
+        ),
+    log:
+        results_path("logs/{trial}/roi_locations.log"),
+    params:
+        synthetic=lambda wildcards: is_synthetic(wildcards.trial),
+        trial="{trial}",
+        code=script_code("roi_locations"),
+    script:
+        "../workflow/scripts/roi_locations.py"
+
+
 rule trial_videos:
     input:
         tracks=results_path("trials/{trial}/tracks.h5"),

@@ -36,7 +36,8 @@ def _study():
             for roi, scale in (("R1", 1.0), ("R2", 2.0)):
                 rows.append({"trial": f"{condition}_{rep}", "condition": condition, "roi": roi,
                              "max_median_displacement_mm": d * scale,
-                             "max_median_stress_mpa": s * scale})
+                             "max_median_stress_mpa": s * scale,
+                             "max_median_max_principal_strain": s * scale / 10})
     return pd.DataFrame(rows)
 
 
@@ -50,7 +51,9 @@ def test_condition_summary_and_paired_comparison_against_scipy():
     np.testing.assert_allclose([row["ci_low"], row["ci_high"]], ref)
     replicates = {t: t.split("_")[1] for t in study["trial"]}
     pairs = conditions.paired_comparison(study, ["A", "B"], replicates)
-    assert len(pairs) == 4                      # 2 ROIs x 2 quantities, B against A
+    assert len(pairs) == 6                      # 2 ROIs x 3 quantities, B against A
+    e = pairs[(pairs.roi == "R2") & (pairs.quantity == "strain")].iloc[0]
+    assert e["mean_difference"] == pytest.approx(((0.024 - 0.020) + (0.042 - 0.040)) / 2)
     p = pairs[(pairs.roi == "R1") & (pairs.quantity == "stress")].iloc[0]
     test = sps.ttest_rel([0.12, 0.21], [0.10, 0.20])
     assert p["n_pairs"] == 2 and p["reference"] == "A"
@@ -114,8 +117,9 @@ def test_condition_comparison_stage_writes_tables_and_figures(tmp_path, monkeypa
     for name in ("condition_summary.csv", "condition_summary.tex", "condition_pairs.csv"):
         assert (tmp_path / "tables" / name).is_file(), name
     for name in ("condition_bars_displacement.png", "condition_bars_stress.png",
-                 "condition_maps_displacement.png", "condition_maps_stress.png",
-                 "condition_timeseries_displacement.png", "condition_timeseries_stress.png"):
+                 "condition_bars_strain.png", "condition_maps_displacement.png",
+                 "condition_maps_stress.png", "condition_timeseries_displacement.png",
+                 "condition_timeseries_stress.png", "condition_timeseries_strain.png"):
         assert (tmp_path / "figures" / name).stat().st_size > 5000, name
     study = pd.read_csv(tmp_path / "study.csv")
     summary = pd.read_csv(tmp_path / "tables" / "condition_summary.csv")

@@ -616,6 +616,16 @@ def test_roi_timeseries_draw_every_roi_and_mark_its_peak(tmp_path, monkeypatch):
             assert peaks[r][2:] == ([t[k]], [values[r, k]]) and peaks[r][1] == lines[r][1]
         assert lines[0][1] != lines[1][1]
     assert [x[1] for x in drawn[0][0] if x[0] == "-"] == [x[1] for x in drawn[0][1] if x[0] == "-"]
+    # The surface strain as a third panel; a negative E1 keeps its sign on the axis.
+    strain = np.array([[0.0, 0.01, 0.02, 0.015], [0.0, -0.01, -0.02, -0.005]])
+    plot_roi_timeseries(t, disp, stress, ["R1", "R2"], tmp_path / "ts3.png", title="t",
+                        strain=strain, dpi=DPI)
+    assert len(drawn[1]) == 3
+    lines = [x for x in drawn[1][2] if x[0] == "-"]
+    np.testing.assert_array_equal(lines[1][3], strain[1])
+    with pytest.raises(ValueError, match=r"strain must be \(R, T\)"):
+        plot_roi_timeseries(t, disp, stress, ["R1", "R2"], tmp_path / "x.png", title="t",
+                            strain=strain[:1])
     with pytest.raises(ValueError, match=r"stress_mpa must be \(R, T\) = \(2, 4\)"):
         plot_roi_timeseries(t, disp, stress[:, :3], ["R1", "R2"], tmp_path / "x.png", title="t")
     with pytest.raises(ValueError, match="strictly increasing"):
@@ -655,4 +665,49 @@ def test_condition_timeseries_one_line_per_trial_coloured_by_condition(tmp_path,
         plot_condition_timeseries([series[0], dict(series[1], values=[[0.0, 1.0]])],
                                   tmp_path / "x.png", rois=["R1", "R2"], quantity="d",
                                   unit="mm", title="t")
+    assert not (tmp_path / "x.png").exists()
+
+
+def test_roi_locations_colour_the_members_in_two_views(tmp_path, monkeypatch):
+    """Issue 19 (Fig. 4): each ROI's members drawn in its colour at their projected
+    positions in the best-fit plane view and the orthogonal one, one label per ROI and
+    view, the legend naming name and label; an ROI without a vertex is refused."""
+    import matplotlib.figure
+
+    from vessel4d.figures import plot_roi_locations
+
+    drawn = []
+    original = matplotlib.figure.Figure.savefig
+
+    def spy(fig, *args, **kwargs):
+        drawn.append([([c.get_offsets().data.copy() for c in ax.collections[1:]],
+                       [t.get_text() for t in ax.texts], ax.get_xlabel(), ax.get_ylabel())
+                      for ax in fig.axes])
+        drawn.append([t.get_text() for t in fig.axes[0].get_legend().get_texts()])
+        return original(fig, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", spy)
+    rng = np.random.default_rng(0)
+    # A flat-ish vessel in the (x, z) plane: the first view must be (x, z), then (x, y).
+    points = np.column_stack([np.linspace(0, 30, 40), rng.normal(0, 0.2, 40),
+                              np.sin(np.linspace(0, 3, 40)) * 8])
+    edges = np.column_stack([np.arange(39), np.arange(1, 40)])
+    member = np.zeros((2, 40), bool)
+    member[0, :5], member[1, 20:26] = True, True
+    plot_roi_locations(points, edges, member, ["R1", "R2"], ["root", "bend"],
+                       tmp_path / "rois.png", title="t", dpi=DPI)
+    views, legend = drawn
+    assert [v[2:] for v in views] == [("x (mm)", "z (mm)"), ("x (mm)", "y (mm)")]
+    for view, (u, v) in zip(views, ((0, 2), (0, 1))):
+        offsets, texts = view[0], view[1]
+        np.testing.assert_allclose(offsets[0], points[~member.any(axis=0)][:, [u, v]])
+        np.testing.assert_allclose(offsets[1], points[member[0]][:, [u, v]])
+        np.testing.assert_allclose(offsets[2], points[member[1]][:, [u, v]])
+        assert sorted(texts) == ["R1", "R2"]
+    assert legend == ["R1: root", "R2: bend"]
+    assert decode(tmp_path / "rois.png").shape[2] >= 3
+    member[1] = False
+    with pytest.raises(ValueError, match=r"ROIs \['R2'\] have no vertex"):
+        plot_roi_locations(points, edges, member, ["R1", "R2"], ["a", "b"], tmp_path / "x.png",
+                           title="t")
     assert not (tmp_path / "x.png").exists()

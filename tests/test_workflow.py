@@ -147,8 +147,8 @@ BEFORE_RECONSTRUCTION = {"example_tube", "synthesize", "synthetic_previews", "in
                          "calibrate", "calibration_report", "segment", "mask_coverage_figure",
                          "prepare_views", "validate_front", "import_trajectories",
                          "oracle_trajectories"}
-DOWNSTREAM_OF_TRACK = {"track", "metrics", "trial_videos", "roi_timeseries", "validate_trial",
-                       "study_summary", "condition_comparison", "validation_tables",
+DOWNSTREAM_OF_TRACK = {"track", "metrics", "trial_videos", "roi_timeseries", "roi_locations",
+                       "validate_trial", "study_summary", "condition_comparison", "validation_tables",
                        "export_paraview", "provenance", "all"}
 
 

@@ -20,7 +20,8 @@ from vessel4d.errors import InputError
 
 #: study_summary.csv column -> quantity name and unit of the comparison.
 QUANTITIES = {"max_median_displacement_mm": ("displacement", "mm"),
-              "max_median_stress_mpa": ("stress", "MPa")}
+              "max_median_stress_mpa": ("stress", "MPa"),
+              "max_median_max_principal_strain": ("strain", "-")}
 
 
 def mean_interval(values, *, confidence: float = 0.95) -> tuple[float, float, float, float]:

@@ -19,8 +19,8 @@ from collections.abc import Mapping
 import numpy as np
 
 from vessel4d.errors import InputError
-from vessel4d.plotting import (AXIS_NAMES, DPI, RC_PARAMS, projection_axes, pyplot, save_png,
-                               title as plot_title)
+from vessel4d.plotting import (AXIS_NAMES, DPI, RC_PARAMS, plane_axes, projection_axes, pyplot,
+                               save_png, title as plot_title)
 from vessel4d.validation.agreement import bland_altman, linear_agreement
 
 __all__ = [
@@ -1017,9 +1017,10 @@ def _frame_times(values, where: str = "") -> np.ndarray:
 
 
 def plot_roi_timeseries(time_s, displacement_mm, stress_mpa, rois, path, *, title: str,
-                        synthetic: bool = True, dpi: int = DPI) -> None:
+                        strain=None, synthetic: bool = True, dpi: int = DPI) -> None:
     """Each ROI's median displacement and median stress proxy against time (the paper's
-    d_ROI(t) and s_ROI(t)), one colour per ROI, its peak (the max-median) marked.
+    d_ROI(t) and s_ROI(t)) and, given ``strain``, its median surface strain E1 (ours), one
+    colour per ROI, its peak (the max-median) marked.
 
     Parameters
     ----------
@@ -1034,6 +1035,9 @@ def plot_roi_timeseries(time_s, displacement_mm, stress_mpa, rois, path, *, titl
     path : path-like
         PNG to write.
     title : str
+    strain : array_like, shape (R, T), optional
+        Per ROI and frame, the median maximum principal Green-Lagrange strain E1
+        (dimensionless, signed; NaN: an ROI without triangles, not drawn): a third panel.
     synthetic : bool
         Prefix the title with ``"SYNTHETIC: "``.
     dpi : int
@@ -1048,25 +1052,31 @@ def plot_roi_timeseries(time_s, displacement_mm, stress_mpa, rois, path, *, titl
     t = _frame_times(time_s)
     rois = [str(r) for r in rois]
     series = {}
-    for name, values in (("displacement_mm", displacement_mm), ("stress_mpa", stress_mpa)):
+    panels = [("displacement_mm", displacement_mm, "median displacement (mm)"),
+              ("stress_mpa", stress_mpa, "median |σ_e| (MPa)")]
+    if strain is not None:
+        panels.append(("strain", strain, "median strain E1 (–)"))
+    for name, values, _ in panels:
         arr = np.asarray(values, dtype=np.float64)
         if arr.shape != (len(rois), t.size):
             raise InputError(f"{name} must be (R, T) = ({len(rois)}, {t.size}), got {arr.shape}")
         series[name] = arr
     plt = pyplot()
     with plt.rc_context(RC_PARAMS):
-        fig, axs = plt.subplots(2, 1, figsize=(_PAGE_WIDTH_IN * 0.62, 4.4), dpi=dpi,
-                                sharex=True, layout="constrained")
+        fig, axs = plt.subplots(len(panels), 1, figsize=(_PAGE_WIDTH_IN * 0.62,
+                                                         2.2 * len(panels)),
+                                dpi=dpi, sharex=True, layout="constrained")
         try:
-            for ax, (name, arr), label in zip(
-                    axs, series.items(), ("median displacement (mm)", "median |σ_e| (MPa)")):
+            for ax, (name, _, label) in zip(axs, panels):
+                arr = series[name]
                 for r, roi in enumerate(rois):
                     ax.plot(t, arr[r], "-", lw=1.2, color=f"C{r % 10}", label=roi)
                     if np.any(np.isfinite(arr[r])):
                         peak = int(np.nanargmax(arr[r]))
                         ax.plot(t[peak], arr[r, peak], "o", ms=4, color=f"C{r % 10}")
                 ax.set_ylabel(label)
-                ax.set_ylim(bottom=0.0)
+                if name != "strain" or np.nanmin(arr, initial=0.0) >= 0:
+                    ax.set_ylim(bottom=0.0)  # E1 may be negative (compression)
                 ax.grid(True, lw=0.4, color="0.88")
             axs[-1].set_xlabel("time (s)")
             axs[0].legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), ncols=min(len(rois), 6),
@@ -1146,6 +1156,98 @@ def plot_condition_timeseries(series, path, *, rois, quantity: str, unit: str, t
                                 for k, c in enumerate(conditions)],
                        loc="outside lower center", ncols=min(len(conditions), 6), frameon=False)
             fig.suptitle(plot_title(title, synthetic))
+            save_png(fig, path, dpi)
+        finally:
+            plt.close(fig)
+
+
+# ------------------------------------------------------------------- ROI locations
+
+
+def plot_roi_locations(rest_mm, edges, membership, names, labels, path, *, title: str,
+                       synthetic: bool = True, dpi: int = DPI) -> None:
+    """Where the ROIs are (the paper's Fig. 4): the t = 0 graph in grey, each ROI's
+    vertices in its colour, labelled ``name: label``, in two orthogonal views.
+
+    The first view is the world plane nearest the vessel's best-fit plane
+    (:func:`vessel4d.plotting.plane_axes`), the second keeps its first axis and looks
+    along its second, so an ROI hidden behind another in one view shows in the other.
+
+    Parameters
+    ----------
+    rest_mm : array_like, shape (K, 3)
+        Vertex positions at t = 0 (mm).
+    edges : array_like of int, shape (E, 2)
+    membership : array_like of bool, shape (R, K)
+        ROI members (as the metrics stage chose them: sphere or vertex set).
+    names, labels : sequence of str, length R
+        ROI short names and human labels.
+    path : path-like
+        PNG to write.
+    title : str
+    synthetic : bool
+        Prefix the title with ``"SYNTHETIC: "``.
+    dpi : int
+
+    Raises
+    ------
+    ValueError
+        (:class:`~vessel4d.errors.InputError`) on inconsistent shapes or an ROI without
+        a vertex.
+    """
+    points = np.asarray(rest_mm, dtype=np.float64)
+    edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    member = np.asarray(membership, dtype=bool)
+    names, labels = [str(n) for n in names], [str(x) for x in labels]
+    if points.ndim != 2 or points.shape[1] != 3 or not np.isfinite(points).all():
+        raise InputError(f"rest_mm must be finite (K, 3), got {points.shape}")
+    if member.shape != (len(names), len(points)) or len(labels) != len(names):
+        raise InputError(f"membership must be (R, K) = ({len(names)}, {len(points)}) with R "
+                         f"labels, got {member.shape} and {len(labels)}")
+    if edges.size and (edges.min() < 0 or edges.max() >= len(points)):
+        raise InputError(f"edges index vertices outside [0, {len(points)})")
+    empty = [n for n, m in zip(names, member) if not m.any()]
+    if empty:
+        raise InputError(f"ROIs {empty} have no vertex")
+    a, b = plane_axes(points)
+    c = 3 - a - b
+    views = [(a, b), (a, c)]
+    spans = [np.ptp(points[:, [u, v]], axis=0) for u, v in views]
+    heights = [max(float(s[1] / max(s[0], 1e-9)), 0.25) for s in spans]
+    width = _PAGE_WIDTH_IN * 0.9
+    plt = pyplot()
+    from matplotlib.collections import LineCollection
+
+    with plt.rc_context(RC_PARAMS):
+        fig, axs = plt.subplots(2, 1, figsize=(width, min(9.0, width * sum(heights) + 1.6)),
+                                dpi=dpi, layout="constrained",
+                                height_ratios=heights, squeeze=True)
+        try:
+            view_centres = []
+            for ax, (u, v) in zip(axs, views):
+                xy = points[:, [u, v]]
+                ax.add_collection(LineCollection(xy[edges], colors="0.82", linewidths=0.4,
+                                                 zorder=1))
+                inside = member.any(axis=0)
+                ax.scatter(*xy[~inside].T, s=3, color="0.6", lw=0, zorder=2)
+                centres = []
+                for r, name in enumerate(names):
+                    ax.scatter(*xy[member[r]].T, s=12, color=f"C{r % 10}", lw=0, zorder=3,
+                               label=f"{name}: {labels[r]}")
+                    centres.append(xy[member[r]].mean(axis=0))
+                ax.set_aspect("equal")
+                ax.autoscale_view()
+                ax.set_xlabel(f"{AXIS_NAMES[u]} (mm)")
+                ax.set_ylabel(f"{AXIS_NAMES[v]} (mm)")
+                ax.grid(True, lw=0.3, color="0.92")
+                view_centres.append(np.array(centres))
+            axs[0].legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), frameon=False,
+                          ncols=min(len(names), 3), fontsize=7, markerscale=1.5)
+            fig.suptitle(plot_title(title, synthetic))
+            # Labels last: their placement needs the final layout.
+            for ax, centres in zip(axs, view_centres):
+                _place_point_labels(fig, ax, centres[:, 0], centres[:, 1], names,
+                                    fontsize=8, marker_pt=4.0)
             save_png(fig, path, dpi)
         finally:
             plt.close(fig)

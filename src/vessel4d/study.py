@@ -64,8 +64,9 @@ VALIDATION_FIGURES = [
 ]
 CONDITION_TABLES = ["condition_summary.csv", "condition_summary.tex", "condition_pairs.csv"]
 CONDITION_FIGURES = ["condition_bars_displacement", "condition_bars_stress",
-                     "condition_maps_displacement", "condition_maps_stress",
-                     "condition_timeseries_displacement", "condition_timeseries_stress"]
+                     "condition_bars_strain", "condition_maps_displacement",
+                     "condition_maps_stress", "condition_timeseries_displacement",
+                     "condition_timeseries_stress", "condition_timeseries_strain"]
 
 CURATION_DIR = Path("resources/curation")
 ROIS_DIR = Path("resources/rois")
@@ -757,6 +758,7 @@ class Study:
             *each("trials/{}/paraview", shown),
             *each("trials/{}/clusters_t0.ply", shown),
             *each("trials/{}/roi_timeseries.png", shown),
+            *each("trials/{}/roi_locations.png", shown),
             *([p("tables/auto_curation.csv")] if self.validated else []),
             *([p(f"tables/{s}.csv") for s in (*VALIDATION_TABLES, "columns")]
               if self.has_pull_validation else []),

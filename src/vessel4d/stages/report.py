@@ -152,8 +152,9 @@ def validation_figures(metrics_paths: Sequence[PathLike], tracks_paths: Sequence
 
 
 def roi_timeseries(metrics_path: PathLike, out_png: PathLike, *, synthetic: bool) -> None:
-    """Every ROI's median displacement and stress proxy over time (the paper's
-    d_ROI(t), s_ROI(t)) from ``metrics.h5``'s primary variant, into ``out_png``."""
+    """Every ROI's median displacement, stress proxy and surface strain E1 over time (the
+    paper's d_ROI(t), s_ROI(t); the strain is ours) from ``metrics.h5``'s primary variant,
+    into ``out_png``."""
     from vessel4d import figures
 
     result = read_artifact(metrics_path, "metrics")
@@ -161,8 +162,21 @@ def roi_timeseries(metrics_path: PathLike, out_png: PathLike, *, synthetic: bool
     figures.plot_roi_timeseries(
         result["time_s"], result[f"{variant}/displacement_median_mm"],
         result[f"{variant}/stress_median_mpa"], [str(n) for n in result["roi_names"]],
-        out_png, synthetic=synthetic,
+        out_png, strain=result[f"{variant}/strain_median"], synthetic=synthetic,
         title=f"{Path(metrics_path).parent.name}: ROI medians over time ({variant})")
+
+
+def roi_locations(metrics_path: PathLike, out_png: PathLike, *, synthetic: bool) -> None:
+    """Where the trial's ROIs are on its t = 0 graph (the paper's Fig. 4), from
+    ``metrics.h5`` (the members its metrics use), into ``out_png``."""
+    from vessel4d import figures
+
+    result = read_artifact(metrics_path, "metrics")
+    figures.plot_roi_locations(
+        result["rest_positions"], result["edges"], result["roi_membership"],
+        [str(n) for n in result["roi_names"]], [str(x) for x in result["roi_labels"]],
+        out_png, synthetic=synthetic,
+        title=f"{Path(metrics_path).parent.name}: ROI locations")
 
 
 def trial_videos(tracks: PathLike, metrics_path: PathLike, out_displacement: PathLike,
@@ -270,13 +284,13 @@ def condition_comparison(study_csv: PathLike, metrics_paths: Sequence[PathLike],
             title=f"{quantity}: mean, {confidence:.0%} CI, trials")
 
     panels = {"displacement": [], "stress": []}
-    timeseries = {"displacement": [], "stress": []}
+    timeseries = {"displacement": [], "stress": [], "strain": []}
     for path, tracks_path, trial in zip(metrics_paths, tracks_paths, trials, strict=True):
         result = read_artifact(path, "metrics")
         variant = result.attrs["primary_variant"]
         order = [list(result["roi_names"]).index(r) for r in rois]
         for field, key in (("displacement", "displacement_median_mm"),
-                           ("stress", "stress_median_mpa")):
+                           ("stress", "stress_median_mpa"), ("strain", "strain_median")):
             timeseries[field].append({
                 "condition": study.loc[study["trial"] == trial, "condition"].iloc[0],
                 "time_s": result["time_s"], "values": result[f"{variant}/{key}"][order]})
@@ -290,11 +304,14 @@ def condition_comparison(study_csv: PathLike, metrics_paths: Sequence[PathLike],
         panels["stress"].append(
             {**common, "edge_values": np.abs(result[f"{variant}/edge_stress_mpa"][peak])})
     for field, quantity, unit in (("displacement", "displacement", "mm"),
-                                  ("stress", "stress proxy |σ|", "MPa")):
+                                  ("stress", "stress proxy |σ|", "MPa"),
+                                  ("strain", "strain E1", "-")):
         figures.plot_condition_timeseries(
             timeseries[field], figures_dir / f"condition_timeseries_{field}.png", rois=rois,
             quantity=f"ROI median {quantity}", unit=unit, synthetic=any_synthetic,
             title=f"ROI median {field} over time, by condition")
+        if field not in panels:
+            continue  # the strain is per triangle: no graph map
         figures.plot_graph_maps(panels[field], figures_dir / f"condition_maps_{field}.png",
                                 quantity=quantity, unit=unit, vmax=_robust_vmax(panels[field]),
                                 synthetic=any_synthetic,
