@@ -120,6 +120,21 @@ rule roi_locations:
         "../workflow/scripts/roi_locations.py"
 
 
+rule views_video:
+    input:
+        frames=results_path("trials/{trial}/frames.h5"),
+    output:
+        video=results_path("videos/{trial}_views.mp4"),
+    log:
+        results_path("logs/{trial}/views_video.log"),
+    params:
+        synthetic=lambda wildcards: is_synthetic(wildcards.trial),
+        trial="{trial}",
+        code=script_code("views_video"),
+    script:
+        "../workflow/scripts/views_video.py"
+
+
 rule trial_videos:
     input:
         tracks=results_path("trials/{trial}/tracks.h5"),

@@ -98,3 +98,49 @@ def test_e_equal_k_needs_kind(tmp_path):
         write_graph_video(points, edges, values, tmp_path / "v.mp4", **kw)
     write_graph_video(points, edges, values, tmp_path / "v.mp4", kind="edge", **kw)
     assert len(read_frames(tmp_path / "v.mp4", SIZE)[1]) == 2
+
+
+def test_views_video_tiles_every_view_in_place(tmp_path):
+    """Issue 19 (Videos S1/S6/S9): each view's frames appear in its own tile of the grid,
+    in view order, every frame, deterministically; bad inputs are refused."""
+    from vessel4d.videos import views_grid, write_views_video
+
+    assert views_grid(9) == (3, 3) and views_grid(2) == (1, 2) and views_grid(5) == (2, 3)
+    n_views, n_frames, height, width = 5, 4, 60, 80
+    colours = np.array([[200, 30, 30], [30, 200, 30], [30, 30, 200], [200, 200, 30],
+                        [30, 200, 200]], np.uint8)
+    images = np.zeros((n_views, n_frames, height, width, 3), np.uint8)
+    for v in range(n_views):
+        images[v] = colours[v]
+        for k in range(n_frames):
+            images[v, k, 40:, :20 * (k + 1)] = 255  # a white bar growing with time
+    path = tmp_path / "views.mp4"
+    write_views_video(images, path, view_names=[f"cam{v}" for v in range(n_views)],
+                      time_s=np.arange(n_frames) / 5.0, fps=5.0, title="t", tile_width_px=160)
+    tile_w, tile_h = 160, 120
+    banner = 2 * max(16, tile_w // 12)
+    w, h = 3 * tile_w, 2 * tile_h + banner
+    meta, frames = read_frames(path, (w, h))
+    assert meta["size"] == (w, h) and len(frames) == n_frames
+    for k, frame in enumerate(frames):
+        for v in range(n_views):
+            r, c = divmod(v, 3)
+            y0, x0 = banner + r * tile_h, c * tile_w
+            # Away from the name box and the bar: the view's colour (H.264 tolerance).
+            patch = frame[y0 + 40:y0 + 70, x0 + 100:x0 + 150].reshape(-1, 3).mean(axis=0)
+            np.testing.assert_allclose(patch, colours[v], atol=12)
+            bar = frame[y0 + 95:y0 + 115, x0 + 2:x0 + 38].reshape(-1, 3).mean(axis=0)
+            np.testing.assert_allclose(bar, 255, atol=12)  # 20 px of 80 -> 40 of 160
+        # The unused sixth tile stays white.
+        assert frame[banner + tile_h + 20:, 2 * tile_w + 20:].mean() > 240
+    again = tmp_path / "again.mp4"
+    write_views_video(images, again, view_names=[f"cam{v}" for v in range(n_views)],
+                      time_s=np.arange(n_frames) / 5.0, fps=5.0, title="t", tile_width_px=160)
+    assert again.read_bytes() == path.read_bytes()
+    with pytest.raises(ValueError, match="uint8"):
+        write_views_video(images.astype(float), tmp_path / "x.mp4", view_names=["a"] * 5,
+                          time_s=np.arange(4.0), fps=5.0, title="t")
+    with pytest.raises(ValueError, match="must match"):
+        write_views_video(images, tmp_path / "x.mp4", view_names=["a"] * 4,
+                          time_s=np.arange(4.0), fps=5.0, title="t")
+    assert not (tmp_path / "x.mp4").exists()

@@ -146,7 +146,7 @@ UPSTREAM_STAGES = {"example_tube", "synthesize", "ingest", "calibrate", "segment
 BEFORE_RECONSTRUCTION = {"example_tube", "synthesize", "synthetic_previews", "ingest",
                          "calibrate", "calibration_report", "segment", "mask_coverage_figure",
                          "prepare_views", "validate_front", "import_trajectories",
-                         "oracle_trajectories"}
+                         "oracle_trajectories", "views_video"}
 DOWNSTREAM_OF_TRACK = {"track", "metrics", "trial_videos", "roi_timeseries", "roi_locations",
                        "validate_trial", "study_summary", "condition_comparison", "validation_tables",
                        "export_paraview", "provenance", "all"}

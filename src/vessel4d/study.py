@@ -774,6 +774,7 @@ class Study:
             *[p(f"sessions/{s}/{name}") for s in self.calibrated_sessions
               for name in ("calibration.h5", "corners.png", "rig.png")],
             *each("trials/{}/views.h5", self.front),
+            *[p(f"videos/{t}_views.mp4") for t in self.front if t not in self.seed_runs],
             *each("trials/{}/mask_coverage.png", self.front),
             *each("trials/{}/reconstruction/preview.png", self.reconstructed),
             *each("validation/{}_front.csv", self.front_synthetic),

@@ -17,7 +17,7 @@ import numpy as np
 from vessel4d.errors import InputError
 from vessel4d.plotting import AXIS_NAMES, projection_axes
 
-__all__ = ["write_graph_video"]
+__all__ = ["views_grid", "write_graph_video", "write_views_video"]
 
 # Inches of the figure width; the dpi then follows from the pixel width, so the
 # layout (and the font size relative to the frame) is the same at every size_px.
@@ -156,7 +156,6 @@ def write_graph_video(points, edges, values, path, *, quantity: str, unit: str,
     vmax = float(vmax)
     T = len(x)
 
-    import imageio_ffmpeg
     import matplotlib.colors as mcolors
     from matplotlib import colormaps, rc_context
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -165,7 +164,6 @@ def write_graph_video(points, edges, values, path, *, quantity: str, unit: str,
     from matplotlib.figure import Figure
 
     from vessel4d.plotting import title as plot_title
-    from vessel4d.io import atomic_path
 
     # Union box of every frame: fixed limits make the motion visible.
     xy = x[:, :, [a, b]]
@@ -220,26 +218,138 @@ def write_graph_video(points, edges, values, path, *, quantity: str, unit: str,
         canvas.draw()
         fig.set_layout_engine("none")
 
-        output_params = ["-crf", "20", "-fflags", "+bitexact", "-flags:v", "+bitexact",
-                         "-map_metadata", "-1", "-threads", "1", "-f", "mp4"]
-        with atomic_path(path) as tmp:
-            writer = imageio_ffmpeg.write_frames(
-                str(tmp), (w, h), fps=float(fps), quality=None, codec="libx264",
-                pix_fmt_in="rgb24", pix_fmt_out="yuv420p", output_params=output_params,
-                macro_block_size=1, ffmpeg_log_level="error")
-            writer.send(None)  # start ffmpeg
-            try:
-                for t in range(T):
-                    segments = xy[t][e]
-                    lines.set_segments(segments)
-                    if kind == "edge":
-                        lines.set_array(v[t])
-                    else:
-                        dots.set_offsets(xy[t])
-                        dots.set_array(v[t])
-                    label.set_text(frame_label(t))
-                    canvas.draw()
-                    rgb = np.asarray(canvas.buffer_rgba())[:, :, :3]
-                    writer.send(np.ascontiguousarray(_fit(rgb, h, w)))
-            finally:
-                writer.close()
+        def frames():
+            for t in range(T):
+                lines.set_segments(xy[t][e])
+                if kind == "edge":
+                    lines.set_array(v[t])
+                else:
+                    dots.set_offsets(xy[t])
+                    dots.set_array(v[t])
+                label.set_text(frame_label(t))
+                canvas.draw()
+                yield _fit(np.asarray(canvas.buffer_rgba())[:, :, :3], h, w)
+
+        _encode_mp4(frames(), path, (w, h), fps)
+
+
+def _encode_mp4(frames, path, size_px, fps: float) -> None:
+    """H.264 MP4 (yuv420p, bit-exact, no metadata) of RGB uint8 frames, written atomically.
+
+    Parameters
+    ----------
+    frames : iterable of ndarray, each (h, w, 3) uint8
+    path : path-like
+    size_px : (int, int)
+        (w, h), both even.
+    fps : float
+    """
+    import imageio_ffmpeg
+
+    from vessel4d.io import atomic_path
+
+    w, h = size_px
+    output_params = ["-crf", "20", "-fflags", "+bitexact", "-flags:v", "+bitexact",
+                     "-map_metadata", "-1", "-threads", "1", "-f", "mp4"]
+    with atomic_path(path) as tmp:
+        writer = imageio_ffmpeg.write_frames(
+            str(tmp), (w, h), fps=float(fps), quality=None, codec="libx264",
+            pix_fmt_in="rgb24", pix_fmt_out="yuv420p", output_params=output_params,
+            macro_block_size=1, ffmpeg_log_level="error")
+        writer.send(None)  # start ffmpeg
+        try:
+            for frame in frames:
+                writer.send(np.ascontiguousarray(frame))
+        finally:
+            writer.close()
+
+
+def views_grid(n_views: int) -> tuple[int, int]:
+    """(rows, cols) of the most nearly square grid that holds ``n_views`` tiles."""
+    if n_views < 1:
+        raise InputError(f"a views video needs at least one view, got {n_views}")
+    cols = math.ceil(math.sqrt(n_views))
+    return math.ceil(n_views / cols), cols
+
+
+def write_views_video(images, path, *, view_names, time_s, fps: float, title: str,
+                      synthetic: bool = True, tile_width_px: int = 320) -> None:
+    """The raw multi-view recording as one MP4: every camera view as a tile of a grid,
+    each named, the frame time and the title above (the paper's Videos S1, S6, S9).
+
+    Parameters
+    ----------
+    images : array_like, shape (V, T, H, W, 3), uint8
+        Frames per view (an h5py dataset is read one frame at a time).
+    path : path-like
+        MP4 to write (atomically).
+    view_names : sequence of str, length V
+    time_s : array_like, shape (T,)
+        Frame times (s), finite and increasing.
+    fps : float
+        Frames per second of the video (the stored frames' rate shows real time).
+    title : str
+    synthetic : bool
+        Prefix the title with ``"SYNTHETIC: "``.
+    tile_width_px : int
+        Width of one view's tile; the height keeps the view's aspect (both rounded to
+        even pixels).
+
+    Raises
+    ------
+    ValueError
+        (:class:`~vessel4d.errors.InputError`) on a non-uint8 or mis-shaped ``images``,
+        names or times that do not match, or a bad ``fps`` / ``tile_width_px``.
+    """
+    import cv2
+
+    from vessel4d.plotting import title as plot_title
+
+    shape = tuple(getattr(images, "shape", np.shape(images)))
+    if len(shape) != 5 or shape[4] != 3 or np.dtype(getattr(images, "dtype", None)) != np.uint8:
+        raise InputError(f"images must be (V, T, H, W, 3) uint8, got {shape} "
+                         f"{getattr(images, 'dtype', None)}")
+    n_views, n_frames, height, width, _ = shape
+    names = [str(n) for n in view_names]
+    t = np.asarray(time_s, dtype=np.float64)
+    if len(names) != n_views or t.shape != (n_frames,):
+        raise InputError(f"view_names ({len(names)}) and time_s {t.shape} must match the "
+                         f"{n_views} views and {n_frames} frames")
+    if n_frames > 1 and not (np.isfinite(t).all() and np.all(np.diff(t) > 0)):
+        raise InputError("time_s must be finite and strictly increasing")
+    if not (math.isfinite(float(fps)) and float(fps) > 0):
+        raise InputError(f"fps must be finite and > 0, got {fps}")
+    if int(tile_width_px) < 32:
+        raise InputError(f"tile_width_px must be >= 32, got {tile_width_px}")
+    tile_w = int(tile_width_px) // 2 * 2
+    tile_h = max(2, round(tile_w * height / width / 2) * 2)
+    rows, cols = views_grid(n_views)
+    banner = 2 * max(16, tile_w // 12)
+    w, h = cols * tile_w, rows * tile_h + banner
+    heading = plot_title(title, synthetic)
+    scale = banner / 2 / 30.0  # cv2's Hershey font is ~30 px tall at scale 1
+
+    def frames():
+        for k in range(n_frames):
+            canvas = np.full((h, w, 3), 255, np.uint8)
+            cv2.putText(canvas, heading, (6, int(banner * 0.42)), cv2.FONT_HERSHEY_SIMPLEX,
+                        scale, (0, 0, 0), 1, cv2.LINE_AA)
+            cv2.putText(canvas, f"t = {t[k]:.2f} s (frame {k}/{n_frames - 1})",
+                        (6, int(banner * 0.9)), cv2.FONT_HERSHEY_SIMPLEX, scale * 0.85,
+                        (60, 60, 60), 1, cv2.LINE_AA)
+            for view in range(n_views):
+                r, c = divmod(view, cols)
+                tile = cv2.resize(np.asarray(images[view, k]), (tile_w, tile_h),
+                                  interpolation=cv2.INTER_AREA)
+                y0, x0 = banner + r * tile_h, c * tile_w
+                canvas[y0:y0 + tile_h, x0:x0 + tile_w] = tile
+                # The name on a dark box: readable over any image.
+                (tw, th), _ = cv2.getTextSize(names[view], cv2.FONT_HERSHEY_SIMPLEX,
+                                              scale * 0.8, 1)
+                cv2.rectangle(canvas, (x0, y0), (x0 + tw + 8, y0 + th + 8), (0, 0, 0), -1)
+                cv2.putText(canvas, names[view], (x0 + 4, y0 + th + 4),
+                            cv2.FONT_HERSHEY_SIMPLEX, scale * 0.8, (255, 255, 255), 1,
+                            cv2.LINE_AA)
+            yield canvas
+
+    _encode_mp4(frames(), path, (w, h), fps)

@@ -179,6 +179,21 @@ def roi_locations(metrics_path: PathLike, out_png: PathLike, *, synthetic: bool)
         title=f"{Path(metrics_path).parent.name}: ROI locations")
 
 
+def views_video(frames_path: PathLike, out_mp4: PathLike, *, synthetic: bool) -> None:
+    """The trial's raw multi-view recording (``frames.h5``: every view synchronised,
+    trimmed and downsampled as the reconstruction sees it) as one grid MP4 at the stored
+    frame rate (the paper's Videos S1, S6, S9; :func:`vessel4d.videos.write_views_video`)."""
+    from vessel4d.io import open_artifact
+    from vessel4d.videos import write_views_video
+
+    with open_artifact(frames_path, "frames") as frames:
+        write_views_video(frames["images"], out_mp4,
+                          view_names=[str(n) for n in frames["view_names"][:]],
+                          time_s=frames["time_s"][:], fps=float(frames.attrs["fps"]),
+                          synthetic=synthetic,
+                          title=f"{Path(frames_path).parent.name}: camera views")
+
+
 def trial_videos(tracks: PathLike, metrics_path: PathLike, out_displacement: PathLike,
                  out_stress: PathLike, *, synthetic: bool, fps: float = 10.0) -> None:
     """The tracked graph coloured by displacement and by |sigma_e| over time (MP4).
