@@ -24,7 +24,8 @@ from vessel4d.editor.trial_data import (GREY, FrameValues, colour_map, load_fram
                                         load_graph, vertex_and_edge_values)
 from vessel4d.errors import InputError
 from vessel4d.graph import Curation, apply_curation
-from vessel4d.io.regions import Roi, read_curation, read_rois, write_curation, write_rois
+from vessel4d.io.regions import (Roi, read_curation, read_rois, vertex_set_roi, write_curation,
+                                 write_rois)
 
 
 # ---------------------------------------------------------------------- helpers
@@ -341,6 +342,192 @@ def test_roi_names_the_model_accepts_read_back(tmp_path):
             f"rois:\n  - {{name: '{name}', center_mm: [0, 0, 0], radius_mm: 1}}\n")
         with pytest.raises(InputError):
             read_rois(tmp_path / "bad.yaml")
+
+
+def _grid_index(x, y, z, ny=4, nz=3):
+    """Index of grid()'s vertex (x, y, z)."""
+    return (x * ny + y) * nz + z
+
+
+def test_vertex_set_add_and_toggle_keep_the_listed_positions_in_order():
+    points, _ = grid()
+    model = RoiModel(rest_positions=points)
+    a, b, c, d = (_grid_index(*p) for p in ((0, 1, 0), (0, 2, 1), (0, 3, 1), (1, 0, 0)))
+    assert model.add_vertex_set(points[[a, b, a]], name="B1", label="benchtop",
+                                tolerance_mm=0.25) == 0
+    roi = model.rois[0]
+    assert model.selected == 0 and roi.is_vertex_set
+    assert roi.vertices_mm == ((0.0, 1.0, 0.0), (0.0, 2.0, 1.0))      # the repeat kept once
+    assert roi.center_mm == (0.0, 1.5, 0.5) and roi.tolerance_mm == 0.25
+    assert roi.radius_mm == pytest.approx(np.sqrt(0.5))               # half of |a - b|
+    assert model.members(0).tolist() == sorted([a, b])
+    assert model.toggle_vertices(0, [b, c, d])                        # b out, c and d in
+    assert model.rois[0].vertices_mm == ((0.0, 1.0, 0.0), (0.0, 3.0, 1.0), (1.0, 0.0, 0.0))
+    assert model.members(0).tolist() == sorted([a, c, d])
+    assert not model.add_vertices(0, [c])                             # already in: no edit
+    assert model.remove_vertices(0, [a])
+    assert model.rois[0].vertices_mm == ((0.0, 3.0, 1.0), (1.0, 0.0, 0.0))
+    np.testing.assert_allclose(model.rois[0].center_mm, (0.5, 1.5, 0.5))
+    assert model.rois[0].name == "B1" and model.rois[0].label == "benchtop"
+
+
+def test_vertex_set_from_a_file_keeps_its_digits_and_drops_only_what_is_removed():
+    points, _ = grid()
+    a, b = _grid_index(2, 1, 1), _grid_index(2, 2, 1)
+    listed = points[[a, b, b]] + [[0.1, 0, 0], [0, -0.2, 0], [0, 0, 0.3]]  # two name b
+    start = vertex_set_roi("B1", listed, tolerance_mm=0.4)
+    model = RoiModel([start], rest_positions=points)
+    assert model.members(0).tolist() == [a, b] and model.unmatched(0).tolist() == []
+    assert model.remove_vertices(0, [b])                              # both of b's go
+    assert model.rois[0].vertices_mm == ((2.1, 1.0, 1.0),)
+    assert model.add_vertices(0, [b])                                 # b's exact position
+    assert model.rois[0].vertices_mm == ((2.1, 1.0, 1.0), (2.0, 2.0, 1.0))
+    far = RoiModel([vertex_set_roi("F", [[2.0, 1.0, 1.0], [9.0, 9.0, 9.0]])],
+                   rest_positions=points)
+    assert far.unmatched(0).tolist() == [1] and far.members(0).tolist() == [a]
+
+
+def test_box_and_click_select_vertices_with_a_known_camera():
+    # Identity rotation: the camera looks along +z with x right and y down (viser's
+    # OpenCV convention), from (2, 1.5, -10); tan(30 deg) = 0.577 with a 60 deg fov:
+    # u = 0.5 + (x - 2) / (2 * depth * 0.577), v = 0.5 + (y - 1.5) / (2 * depth * 0.577).
+    positions = np.array([[2.0, 1.5, 0],       # u = v = 0.5: in
+                          [0, 0, 0],           # u = 0.327, v = 0.370: in
+                          [3, 1.5, 0],         # u = 0.587: right of the box
+                          [2, 3, 0],           # v = 0.630: below it
+                          [2, 1.5, -20],       # behind the camera
+                          [1, 1, 5]])          # depth 15: u = 0.442, v = 0.471: in
+    camera = dict(position=[2.0, 1.5, -10.0], wxyz=[1.0, 0, 0, 0], fov_rad=np.radians(60),
+                  aspect=1.0)
+    model = RoiModel([Roi("S", "S", (3.0, 1.5, 0.0), 0.5)], rest_positions=positions)
+    inside = model.box_vertices((0.3, 0.3), (0.52, 0.52), **camera)
+    assert inside.tolist() == [0, 1, 5]
+    assert model.box_vertices((0.0, 0.0), (0.4, 1.0), **camera).tolist() == [1]
+    # Nothing (or a sphere) selected: the box starts a vertex set of what it holds.
+    model.select(0)
+    assert model.edit_selected_vertices(inside, mode="add")
+    assert model.selected == 1 and model.rois[1].name == "R1"
+    assert model.rois[1].vertices_mm == ((2.0, 1.5, 0.0), (0.0, 0.0, 0.0), (1.0, 1.0, 5.0))
+    assert model.edit_selected_vertices([1], mode="remove")
+    assert model.members(1).tolist() == [0, 5]
+    # A click along +z through x = 2, y = 1.5 names the front vertex, 4 is behind it.
+    assert model.pick_vertex([2, 1.5, -10], [0, 0, 1], radius_mm=0.1) == 0
+    assert model.pick_vertex([2, 2.5, -10], [0, 0, 1], radius_mm=0.1) is None
+    assert model.edit_selected_vertices([0], mode="toggle")
+    assert model.members(1).tolist() == [5]
+    # Shift+click: a vertex set by one of its vertices, else the sphere the ray enters.
+    assert model.roi_at([1, 1, -10], [0, 0, 1], radius_mm=0.1) == 1
+    assert model.roi_at([3, 1.7, -10], [0, 0, 1], radius_mm=0.1) == 0
+    assert model.roi_at([0, 0, -10], [0, 0, 1], radius_mm=0.1) is None    # 1 is no member
+
+
+def test_vertex_set_edits_undo_and_redo():
+    points, _ = grid()
+    model = RoiModel([Roi("S", "sphere", tuple(points[_grid_index(2, 2, 1)]), 1.0)],
+                     rest_positions=points)
+    states = [model.rois]
+    model.add_vertex_set(points[[0, 1]], name="B"); states.append(model.rois)
+    model.toggle_vertices(1, [1, 2, 3]); states.append(model.rois)
+    model.update(1, label="benchtop", tolerance_mm=0.3); states.append(model.rois)
+    assert model.to_vertex_set(0); states.append(model.rois)
+    assert model.to_sphere(1); states.append(model.rois)
+    centre = _grid_index(2, 2, 1)
+    neighbours = sorted(_grid_index(*p) for p in
+                        ((2, 2, 1), (1, 2, 1), (3, 2, 1), (2, 1, 1), (2, 3, 1), (2, 2, 0),
+                         (2, 2, 2)))
+    assert centre in neighbours and model.members(0).tolist() == neighbours
+    assert states[3][1].vertices_mm == tuple(map(tuple, points[[0, 2, 3]].tolist()))
+    assert states[3][1].label == "benchtop" and states[3][1].tolerance_mm == 0.3
+    assert states[5][1] == Roi("B", "benchtop", states[3][1].center_mm,
+                               states[3][1].radius_mm)
+    for k in range(len(states) - 1, 0, -1):
+        assert model.rois == states[k] and model.undo()
+    assert model.rois == states[0] and not model.can_undo
+    for k in range(1, len(states)):
+        assert model.redo() and model.rois == states[k]
+    assert not model.can_redo
+    model.undo(); model.undo()
+    model.remove_vertices(1, [2])                  # a new edit drops the redo branch
+    assert not model.can_redo and model.members(1).tolist() == [0, 3]
+
+
+def test_invalid_vertex_set_edits_are_refused_and_change_nothing():
+    points, _ = grid()
+    model = RoiModel([Roi("S", "S", (0.0, 0.0, 0.0), 1.0)], rest_positions=points)
+    model.add_vertex_set(points[[5, 6]], name="B")
+    before, history = model.rois, model.can_redo
+    refused = [
+        (lambda: model.add_vertex_set(np.zeros((0, 3))), "at least one vertex"),
+        (lambda: model.add_vertex_set([[0.0, np.nan, 0.0]]), "finite"),
+        (lambda: model.add_vertex_set([[0.0, 0.0]]), "triples"),
+        (lambda: model.add_vertex_set([[0.0, 0.0, 0.0]], tolerance_mm=0.0), "positive"),
+        (lambda: model.add_vertex_set([[0.0, 0.0, 0.0]], tolerance_mm=True), "positive"),
+        (lambda: model.add_vertex_set([[0.0, 0.0, 0.0]], tolerance_mm=np.inf), "positive"),
+        (lambda: model.add_vertex_set([[0.5, 0.5, 0.5]]), "0.866 mm from the nearest"),
+        (lambda: model.add_vertex_set([[0.0, 0.0, 0.0]], name="B"), "already used"),
+        (lambda: model.update(1, radius_mm=2.0), "vertex set: its centre and radius"),
+        (lambda: model.update(1, center_mm=[0, 0, 0]), "vertex set"),
+        (lambda: model.update(1, tolerance_mm=-1.0), "positive"),
+        (lambda: model.update(1, name="S"), "already used"),
+        (lambda: model.update(0, tolerance_mm=0.2), "vertex sets only"),
+        (lambda: model.add_vertices(0, [1]), "is a sphere"),
+        (lambda: model.add_vertices(1, [len(points)]), "has no vertex"),
+        (lambda: model.add_vertices(1, [0.5]), "indices"),
+        (lambda: model.remove_vertices(1, [5, 6]), "no vertex"),
+        (lambda: model.toggle_vertices(1, [5, 6]), "no vertex"),
+        (lambda: model.toggle_vertices(7, [5]), "no ROI"),
+    ]
+    for edit, message in refused:
+        with pytest.raises(EditError, match=message):
+            edit()
+            pytest.fail(f"not refused: {message}")
+        assert model.rois == before and model.can_redo == history
+    # The panel echoes a vertex set's own centre and radius: not a change, not refused.
+    roi = model.rois[1]
+    assert not model.update(1, radius_mm=roi.radius_mm, center_mm=roi.center_mm)
+    model.select(0)
+    with pytest.raises(EditError, match="select a vertex-set ROI"):
+        model.edit_selected_vertices([1], mode="remove")
+    with pytest.raises(ValueError, match="mode"):
+        model.edit_selected_vertices([1], mode="xor")
+    with pytest.raises(EditError, match="rest positions"):
+        RoiModel([roi]).members(0)                 # no graph: no vertex to name
+    assert model.rois == before
+
+
+def test_roi_model_with_spheres_and_vertex_sets_round_trips(tmp_path):
+    points, _ = grid()
+    rest = points * 0.5 + [0.1234, -2.5, 7.0]      # 4 decimals: written as they are
+    model = RoiModel([Roi("R1", "proximal", (1.0, -2.0, 7.5), 1.5)], rest_positions=rest)
+    model.add_vertex_set(rest[[4, 9, 30]], name="B1", label="benchtop", tolerance_mm=0.25)
+    model.add(rest[40], radius_mm=0.75)
+    path = tmp_path / "rois.yaml"
+    write_rois(path, model.to_rois(), header="test")
+    back = read_rois(path)
+    assert back == model.to_rois() == list(model.rois)
+    assert back[1].vertices_mm == tuple(map(tuple, rest[[4, 9, 30]].tolist()))
+    assert [r.is_vertex_set for r in back] == [False, True, False]
+    assert RoiModel(back, rest_positions=rest).members(1).tolist() == [4, 9, 30]
+    text = path.read_text()
+    assert "vertices_mm" in text and "tolerance_mm: 0.25" in text
+    # Unrounded positions: to_rois(decimals=4) is what read_rois reads back.
+    jitter = rest + np.random.default_rng(0).normal(scale=1e-6, size=rest.shape)
+    fine = RoiModel([Roi("R1", "x", (1.000012345, 0.0, 0.0), 1.234567)], rest_positions=jitter)
+    fine.add_vertex_set(jitter[[2, 3]], tolerance_mm=0.123456)
+    write_rois(path, fine.to_rois())
+    assert read_rois(path) == fine.to_rois(decimals=4) != fine.to_rois()
+    fine.verify(fine.to_rois(decimals=4))
+
+
+def test_verify_catches_vertex_positions_the_rounding_would_confuse():
+    points = np.array([[0.00002, 0, 0], [0.00004, 0, 0], [1, 0, 0]])
+    model = RoiModel(rest_positions=points)
+    model.add_vertex_set(points[[1, 2]])
+    model.verify(model.to_rois())
+    with pytest.raises(EditError, match="same vertices"):
+        model.verify(model.to_rois(decimals=4))      # 0.0 is nearer vertex 0
+    with pytest.raises(EditError, match="not the model's"):
+        model.verify([])
 
 
 # ------------------------------------------------------------------- picking
