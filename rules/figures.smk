@@ -120,6 +120,32 @@ rule roi_locations:
         "../workflow/scripts/roi_locations.py"
 
 
+rule pipeline_figure:
+    input:
+        frames=results_path("trials/{trial}/frames.h5"),
+        masks=results_path("trials/{trial}/masks.h5"),
+        views=results_path("trials/{trial}/views.h5"),
+        trajectories=results_path("trials/{trial}/trajectories.h5"),
+        clusters=results_path("trials/{trial}/clusters.h5"),
+        tracks=results_path("trials/{trial}/tracks.h5"),
+        metrics=results_path("trials/{trial}/metrics.h5"),
+    output:
+        figure=report(
+            results_path("trials/{trial}/pipeline.png"),
+            caption="../workflow/report/figures/pipeline.rst",
+            category="Trials",
+            subcategory="{trial}",
+        ),
+    log:
+        results_path("logs/{trial}/pipeline_figure.log"),
+    params:
+        synthetic=lambda wildcards: is_synthetic(wildcards.trial),
+        trial="{trial}",
+        code=script_code("pipeline_figure"),
+    script:
+        "../workflow/scripts/pipeline_figure.py"
+
+
 rule views_video:
     input:
         frames=results_path("trials/{trial}/frames.h5"),

@@ -711,3 +711,48 @@ def test_roi_locations_colour_the_members_in_two_views(tmp_path, monkeypatch):
         plot_roi_locations(points, edges, member, ["R1", "R2"], ["a", "b"], tmp_path / "x.png",
                            title="t")
     assert not (tmp_path / "x.png").exists()
+
+
+def test_pipeline_figure_draws_each_stage(tmp_path, monkeypatch):
+    """Issue 19 (Fig. 2): six panels with the given images, the Gaussians in their
+    colours, the clusters and graph, and the stress map at the deformed positions."""
+    import matplotlib.figure
+
+    from vessel4d.figures import plot_pipeline
+
+    drawn = []
+    original = matplotlib.figure.Figure.savefig
+
+    def spy(fig, *args, **kwargs):
+        drawn.append([(ax.get_title(loc="left"), [im.get_array() for im in ax.images],
+                       list(ax.collections)) for ax in fig.axes])
+        return original(fig, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", spy)
+    rng = np.random.default_rng(1)
+    raw = rng.integers(0, 255, (40, 60, 3), dtype=np.uint8)
+    mask = np.zeros((40, 60), bool)
+    mask[10:20, 5:50] = True
+    rest = np.column_stack([np.linspace(0, 10, 12), np.zeros(12), np.zeros(12)])
+    rest[:, 1] = np.sin(rest[:, 0])
+    edges = np.column_stack([np.arange(11), np.arange(1, 12)])
+    stress = np.linspace(0.0, 0.02, 11)
+    gaussians = rest[rng.integers(0, 12, 200)] + rng.normal(0, 0.1, (200, 3))
+    plot_pipeline({"raw": raw, "mask": mask, "crop": raw[5:25, 0:60], "view": "cam3",
+                   "gaussians": gaussians, "gaussian_colors": rng.uniform(0, 1, (200, 3)),
+                   "clustered": gaussians[:150], "cluster_labels": np.arange(150) % 12 - 1,
+                   "rest": rest, "edges": edges, "deformed": rest + [0.5, 0, 0],
+                   "edge_stress": stress, "frame": 7}, tmp_path / "p.png", title="t", dpi=DPI)
+    panels = drawn[0][:6]
+    titles = [t for t, _, _ in panels]
+    assert titles[0] == "a  raw view (cam3)" and titles[5] == "f  stress proxy, frame 7"
+    assert titles[3] == "d  Gaussians at t = 0 (200)"
+    assert titles[4] == "e  clusters, locked graph (12 / 11)"
+    np.testing.assert_array_equal(panels[0][1][0], raw)
+    assert np.asarray(panels[1][1][1])[15, 10, 3] > 0 and np.asarray(panels[1][1][1])[0, 0, 3] == 0
+    np.testing.assert_allclose(panels[3][2][0].get_offsets(), gaussians[:, :2])
+    lines = panels[5][2][-1]  # the coloured edges, at the deformed positions
+    np.testing.assert_allclose(lines.get_array(), stress)
+    np.testing.assert_allclose(np.asarray(lines.get_segments())[:, 0, 0], rest[:-1, 0] + 0.5)
+    with pytest.raises(ValueError, match="missing"):
+        plot_pipeline({"raw": raw}, tmp_path / "x.png", title="t")

@@ -148,6 +148,7 @@ BEFORE_RECONSTRUCTION = {"example_tube", "synthesize", "synthetic_previews", "in
                          "prepare_views", "validate_front", "import_trajectories",
                          "oracle_trajectories", "views_video"}
 DOWNSTREAM_OF_TRACK = {"track", "metrics", "trial_videos", "roi_timeseries", "roi_locations",
+                       "pipeline_figure",
                        "validate_trial", "study_summary", "condition_comparison", "validation_tables",
                        "export_paraview", "provenance", "all"}
 

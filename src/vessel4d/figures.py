@@ -1251,3 +1251,107 @@ def plot_roi_locations(rest_mm, edges, membership, names, labels, path, *, title
             save_png(fig, path, dpi)
         finally:
             plt.close(fig)
+
+
+# ------------------------------------------------------------------- pipeline (Fig. 2)
+
+
+def plot_pipeline(stages, path, *, title: str, synthetic: bool = True,
+                  dpi: int = DPI) -> None:
+    """The pipeline stages of one trial, a panel each (the paper's Fig. 2).
+
+    Parameters
+    ----------
+    stages : dict
+        ``raw`` (H, W, 3) uint8: one camera view at t = 0; ``mask`` (H, W) bool: its
+        vessel mask; ``crop`` (h, w, 3) uint8: the prepared (cropped, masked) view the
+        reconstruction fits; ``view``: its camera name; ``gaussians`` (N, 3) mm and
+        ``gaussian_colors`` (N, 3) in [0, 1]: the primitives at t = 0; ``clustered`` (M, 3)
+        mm and ``cluster_labels`` (M,) int: the kept primitives and their clusters;
+        ``rest`` (K, 3) mm and ``edges`` (E, 2): the locked graph; ``deformed`` (K, 3)
+        mm, ``edge_stress`` (E,) MPa (|sigma_e|) and ``frame``: the stress map's frame.
+    path : path-like
+        PNG to write.
+    title : str
+    synthetic : bool
+        Prefix the title with ``"SYNTHETIC: "``.
+    dpi : int
+
+    Raises
+    ------
+    ValueError
+        (:class:`~vessel4d.errors.InputError`) on a missing entry or mismatched shapes.
+    """
+    needed = ("raw", "mask", "crop", "view", "gaussians", "gaussian_colors", "clustered",
+              "cluster_labels", "rest", "edges", "deformed", "edge_stress", "frame")
+    missing = [k for k in needed if k not in stages]
+    if missing:
+        raise InputError(f"plot_pipeline: missing {missing}")
+    raw, mask = np.asarray(stages["raw"]), np.asarray(stages["mask"], dtype=bool)
+    if raw.ndim != 3 or mask.shape != raw.shape[:2]:
+        raise InputError(f"raw must be (H, W, 3) and mask (H, W), got {raw.shape}, "
+                         f"{mask.shape}")
+    gaussians = np.asarray(stages["gaussians"], dtype=np.float64).reshape(-1, 3)
+    colours = np.clip(np.asarray(stages["gaussian_colors"], dtype=np.float64), 0, 1)
+    clustered = np.asarray(stages["clustered"], dtype=np.float64).reshape(-1, 3)
+    labels = np.asarray(stages["cluster_labels"]).reshape(-1)
+    rest = np.asarray(stages["rest"], dtype=np.float64).reshape(-1, 3)
+    deformed = np.asarray(stages["deformed"], dtype=np.float64).reshape(-1, 3)
+    edges = np.asarray(stages["edges"], dtype=np.int64).reshape(-1, 2)
+    stress = np.asarray(stages["edge_stress"], dtype=np.float64).reshape(-1)
+    if colours.shape != gaussians.shape or len(labels) != len(clustered) \
+            or deformed.shape != rest.shape or len(stress) != len(edges):
+        raise InputError("plot_pipeline: gaussians/colours, clustered/labels, rest/deformed "
+                         "or edges/edge_stress differ in length")
+    a, b = plane_axes(rest)
+    plt = pyplot()
+    import matplotlib.colors as mcolors
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.collections import LineCollection
+
+    with plt.rc_context(RC_PARAMS):
+        fig, axs = plt.subplots(2, 3, figsize=(_PAGE_WIDTH_IN, 5.0), dpi=dpi,
+                                layout="constrained")
+        try:
+            (ax_raw, ax_mask, ax_crop), (ax_gauss, ax_graph, ax_stress) = axs
+            ax_raw.imshow(raw)
+            ax_mask.imshow(raw)
+            overlay = np.zeros((*mask.shape, 4))
+            overlay[mask] = (1.0, 0.1, 0.6, 0.55)
+            ax_mask.imshow(overlay)
+            ax_crop.imshow(np.asarray(stages["crop"]))
+            for ax, text in ((ax_raw, f"a  raw view ({stages['view']})"),
+                             (ax_mask, "b  vessel mask"), (ax_crop, "c  prepared view")):
+                ax.set_title(text, loc="left")
+                ax.set_axis_off()
+            ax_gauss.scatter(gaussians[:, a], gaussians[:, b], s=0.6, c=colours, lw=0)
+            ax_gauss.set_title(f"d  Gaussians at t = 0 ({len(gaussians)})", loc="left")
+            palette = plt.get_cmap("tab20")
+            ax_graph.scatter(clustered[:, a], clustered[:, b], s=0.6, lw=0,
+                             c=[palette(int(k) % 20) if k >= 0 else (0.8, 0.8, 0.8, 1)
+                                for k in labels])
+            ax_graph.add_collection(LineCollection(rest[:, [a, b]][edges], colors="0.15",
+                                                   linewidths=0.25))
+            ax_graph.set_title(f"e  clusters, locked graph ({len(rest)} / {len(edges)})",
+                               loc="left")
+            vmax = max(float(np.percentile(stress, 99)), 1e-9) if stress.size else 1.0
+            norm = mcolors.Normalize(0.0, vmax)
+            ax_stress.add_collection(LineCollection(rest[:, [a, b]][edges], colors="0.88",
+                                                    linewidths=0.4))
+            lines = LineCollection(deformed[:, [a, b]][edges], cmap="viridis", norm=norm,
+                                   linewidths=0.7)
+            lines.set_array(stress)
+            ax_stress.add_collection(lines)
+            ax_stress.set_title(f"f  stress proxy, frame {stages['frame']}", loc="left")
+            fig.colorbar(ScalarMappable(norm=norm, cmap="viridis"), ax=ax_stress,
+                         label="|σ_e| (MPa)", shrink=0.8,
+                         extend="max" if stress.size and stress.max() > vmax else "neither")
+            for ax in (ax_gauss, ax_graph, ax_stress):
+                ax.set_aspect("equal")
+                ax.autoscale_view()
+                ax.set_xlabel(f"{AXIS_NAMES[a]} (mm)")
+                ax.set_ylabel(f"{AXIS_NAMES[b]} (mm)")
+            fig.suptitle(plot_title(title, synthetic))
+            save_png(fig, path, dpi)
+        finally:
+            plt.close(fig)

@@ -774,7 +774,9 @@ class Study:
             *[p(f"sessions/{s}/{name}") for s in self.calibrated_sessions
               for name in ("calibration.h5", "corners.png", "rig.png")],
             *each("trials/{}/views.h5", self.front),
-            *[p(f"videos/{t}_views.mp4") for t in self.front if t not in self.seed_runs],
+            # The front trials are never seed runs (those are reconstructed only).
+            *each("videos/{}_views.mp4", self.front),
+            *each("trials/{}/pipeline.png", self.front),
             *each("trials/{}/mask_coverage.png", self.front),
             *each("trials/{}/reconstruction/preview.png", self.reconstructed),
             *each("validation/{}_front.csv", self.front_synthetic),

@@ -179,6 +179,44 @@ def roi_locations(metrics_path: PathLike, out_png: PathLike, *, synthetic: bool)
         title=f"{Path(metrics_path).parent.name}: ROI locations")
 
 
+def pipeline_figure(frames_path: PathLike, masks_path: PathLike, views_path: PathLike,
+                    trajectories: PathLike, clusters: PathLike, tracks: PathLike,
+                    metrics_path: PathLike, out_png: PathLike, *, synthetic: bool) -> None:
+    """The pipeline stages of one trial in one figure (the paper's Fig. 2): a raw view at
+    t = 0 (the one whose mask covers most of it), its mask, the prepared view, the
+    Gaussians, their clusters with the locked graph and the stress map at the whole-vessel
+    peak frame (primary variant); :func:`vessel4d.figures.plot_pipeline`."""
+    from vessel4d import figures
+    from vessel4d.io import open_artifact
+
+    result = read_artifact(metrics_path, "metrics")
+    variant, peak = result.attrs["primary_variant"], int(result.attrs["peak_frame"])
+    with open_artifact(masks_path, "masks") as m:
+        view = int(np.argmax(m["coverage"][:, 0]))
+        name = str(m["view_names"][view])
+        mask = m["masks"][view, 0]
+    with open_artifact(frames_path, "frames") as f:
+        names = [str(n) for n in f["view_names"][:]]
+        raw = f["images"][names.index(name), 0]
+    with open_artifact(views_path, "views") as v:
+        names = [str(n) for n in v["view_names"][:]]
+        if name not in names:
+            raise InputError(f"{views_path}: no view {name!r} (views: {names})")
+        crop = v["images"][names.index(name), 0]
+    traj = read_artifact(trajectories, "trajectories")
+    cl = read_artifact(clusters, "clusters")
+    keep = cl["keep"].astype(bool)
+    positions = traj["positions"][0]
+    deformed = read_artifact(tracks, "tracks")[f"{variant}/vertices"][peak]
+    figures.plot_pipeline(
+        {"raw": raw, "mask": mask, "crop": crop, "view": name, "gaussians": positions,
+         "gaussian_colors": traj["colors"], "clustered": positions[keep],
+         "cluster_labels": cl["labels"][keep], "rest": result["rest_positions"],
+         "edges": result["edges"], "deformed": deformed,
+         "edge_stress": np.abs(result[f"{variant}/edge_stress_mpa"][peak]), "frame": peak},
+        out_png, synthetic=synthetic, title=f"{Path(metrics_path).parent.name}: pipeline")
+
+
 def views_video(frames_path: PathLike, out_mp4: PathLike, *, synthetic: bool) -> None:
     """The trial's raw multi-view recording (``frames.h5``: every view synchronised,
     trimmed and downsampled as the reconstruction sees it) as one grid MP4 at the stored
