@@ -24,6 +24,8 @@ rule validation_figures:
         tracks=expand(results_path("trials/{trial}/tracks.h5"), trial=FIGURE_TRIALS),
         gts=[f"{RESULTS}/synthetic/{synthetic_source(t)}/gt.h5" for t in FIGURE_TRIALS],
         rois=expand(results_path("validation/{trial}_rois.csv"), trial=FIGURE_TRIALS),
+        # The seed study: the regional bars show the seed mean and spread.
+        seed_rois=expand(results_path("validation/{trial}_rois.csv"), trial=SEED_SWEEP),
         heatmaps=results_path("tables/heatmaps.csv"),
     output:
         figures=[

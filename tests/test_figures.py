@@ -756,3 +756,29 @@ def test_pipeline_figure_draws_each_stage(tmp_path, monkeypatch):
     np.testing.assert_allclose(np.asarray(lines.get_segments())[:, 0, 0], rest[:-1, 0] + 0.5)
     with pytest.raises(ValueError, match="missing"):
         plot_pipeline({"raw": raw}, tmp_path / "x.png", title="t")
+
+
+def test_seed_pulls_groups_the_runs_of_each_trial(tmp_path):
+    """Issue 19: the seed study's regional bars take the seed mean and SD per ROI and pull
+    from every run's ROI table (a run is <trial>_seed<k>; the base trial is seed 0)."""
+    import pandas as pd
+
+    from vessel4d.stages.report import _seed_pulls
+
+    paths = []
+    for trial, value in (("p5", 1.0), ("p5_seed1", 2.0), ("p5_seed2", 4.0), ("bulk", 9.0)):
+        path = tmp_path / f"{trial}.csv"
+        pd.DataFrame({"trial": trial, "condition": "bulk" if trial == "bulk" else "pull",
+                      "magnitude_mm": 5.0, "roi": ["R1", "R2"],
+                      "scf_displacement_mm": [value, 10 * value]}).to_csv(path, index=False)
+        paths.append(path)
+    rows = _seed_pulls(paths)
+    assert set(rows["base"]) == {"p5"} and set(rows["seed_count"]) == {3}
+    stats = rows.groupby("roi")["scf_displacement_mm"].agg(["mean", "std"])
+    np.testing.assert_allclose(stats.loc["R1"], [7 / 3, np.std([1, 2, 4], ddof=1)])
+    assert _seed_pulls([]) is None
+    with pytest.raises(ValueError, match="different seed counts"):
+        extra = tmp_path / "p1.csv"
+        pd.DataFrame({"trial": "p1", "condition": "pull", "magnitude_mm": 1.0, "roi": ["R1"],
+                      "scf_displacement_mm": [0.1]}).to_csv(extra, index=False)
+        _seed_pulls([*paths, extra])

@@ -13,5 +13,6 @@ run_snakemake_stage(
     list(snakemake.input.rois),
     snakemake.input.heatmaps,
     Path(snakemake.output.figures[0]).parent,
+    seed_roi_tables=list(snakemake.input.seed_rois),
     **snakemake.params.options,
 )

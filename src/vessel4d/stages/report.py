@@ -57,7 +57,8 @@ def _gt_regional_response(per_roi: pd.DataFrame, path: Path) -> None:
 
 def validation_figures(metrics_paths: Sequence[PathLike], tracks_paths: Sequence[PathLike],
                        gt_paths: Sequence[PathLike], roi_tables: Sequence[PathLike],
-                       heatmap_csv: PathLike, out_dir: PathLike, *, ddof: int = 0) -> None:
+                       heatmap_csv: PathLike, out_dir: PathLike, *, ddof: int = 0,
+                       seed_roi_tables: Sequence[PathLike] = ()) -> None:
     """The synthetic-validation figures (paper Figs. 5-9, S1-S2) into ``out_dir``.
 
     ``metrics_paths``, ``tracks_paths``, ``gt_paths`` and ``roi_tables`` are aligned per
@@ -129,16 +130,28 @@ def validation_figures(metrics_paths: Sequence[PathLike], tracks_paths: Sequence
                                 title=f"pulling, last frame, deformed (grey: rest) ({source})")
     pull_rows = per_roi[per_roi["condition"] == "pull"].sort_values(["magnitude_mm", "roi"])
     rois = list(dict.fromkeys(pull_rows["roi"]))
+    seeds = _seed_pulls(seed_roi_tables)
     for field, column, quantity, unit in (("displacement", "displacement_mm", "max-median displacement", "mm"),
                                           ("stress", "stress_mpa", "max-median stress proxy", "MPa")):
-        groups, truths = {}, {}
+        groups, truths, intervals = {}, {}, {}
         for magnitude, group in pull_rows.groupby("magnitude_mm", sort=True):
             group = group.set_index("roi").loc[rois]
-            truths[f"{magnitude:g} mm"] = group[f"gt_{column}"].to_numpy()
-            groups[f"{magnitude:g} mm"] = group[f"scf_{column}"].to_numpy()
+            label = f"{magnitude:g} mm"
+            truths[label] = group[f"gt_{column}"].to_numpy()
+            groups[label] = group[f"scf_{column}"].to_numpy()
+            if seeds is not None:
+                # Bars: the seed mean; whiskers: +-1 SD over the seeds (ddof 1).
+                values = seeds[seeds["magnitude_mm"] == magnitude].groupby("roi")[
+                    f"scf_{column}"].agg(["mean", "std"]).reindex(rois)
+                groups[label] = values["mean"].to_numpy()
+                intervals[label] = np.column_stack([values["mean"] - values["std"],
+                                                    values["mean"] + values["std"]])
+        measured = ("ours (SCF)" if seeds is None else
+                    f"ours (SCF), mean ± SD of {seeds['seed_count'].iloc[0]} seeds")
         figures.plot_regional_bars(rois, groups, out / f"regional_bars_{field}.png",
                                    quantity=quantity, unit=unit, references=truths,
-                                   reference_label="GT", measured_label="ours (SCF)",
+                                   reference_label="GT", measured_label=measured,
+                                   intervals=intervals or None,
                                    title=f"regional max-median {field} per pull ({source})")
     ours_scf, truth_p, attrs_p, metrics_path, tracks_path, gt_path = pulls[-1]
     ours_raw = _last_frame_maps(metrics_path, tracks_path, gt_path, "raw")[0]
@@ -149,6 +162,22 @@ def validation_figures(metrics_paths: Sequence[PathLike], tracks_paths: Sequence
     figures.plot_graph_maps(panels, out / "scf_stress_maps.png", quantity="stress proxy |σ|",
                             unit="MPa", vmax=_robust_vmax(panels), title=f"{attrs_p['magnitude_mm']:g} mm pull, last frame (deformed; grey: rest), "
                                               f"with and without SCF ({source})")
+
+
+def _seed_pulls(seed_roi_tables):
+    """The pull rows of the seed runs' ROI tables with ``seed_count`` (runs per trial), or
+    None without seed tables. A seed run's ``trial`` is ``<base>_seed<k>``; every base
+    must have the same number of runs."""
+    if not seed_roi_tables:
+        return None
+    rows = pd.concat([pd.read_csv(p) for p in seed_roi_tables], ignore_index=True)
+    rows = rows[rows["condition"] == "pull"].copy()
+    rows["base"] = rows["trial"].str.replace(r"_seed\d+$", "", regex=True)
+    counts = rows.groupby("base")["trial"].nunique()
+    if counts.nunique() != 1:
+        raise InputError(f"seed ROI tables: trials have different seed counts {counts.to_dict()}")
+    rows["seed_count"] = int(counts.iloc[0])
+    return rows
 
 
 def roi_timeseries(metrics_path: PathLike, out_png: PathLike, *, synthetic: bool) -> None:
