@@ -269,6 +269,21 @@ def table_s3_comparison(results: Path) -> str:
     return "\n".join(lines) + "\n"
 
 
+def strain_table(results: Path, *, magnitudes_mm=(1.0, 3.0, 5.0)) -> str:
+    """Max-median ROI surface strain E1 per pull and ROI: the ground truth on the mesh's
+    triangles, the ground truth carried by the graph's own triangles, and ours."""
+    rois = _roi_rows(results)
+    rois = rois[rois["condition"] == "pull"]
+    lines = ["| pull | ROI | GT, mesh triangles | GT on the graph's triangles | ours (SCF) | "
+             "ours (no SCF) |", "|---|---|---|---|---|---|"]
+    for magnitude in magnitudes_mm:
+        for _, row in rois[rois["magnitude_mm"] == magnitude].sort_values("roi").iterrows():
+            lines.append(f"| {magnitude:g} mm | {row['roi']} | {_f(row['gt_strain'], 3)} | "
+                         f"{_f(row['graph_gt_strain'], 3)} | {_f(row['scf_strain'], 3)} | "
+                         f"{_f(row['raw_strain'], 3)} |")
+    return "\n".join(lines) + "\n"
+
+
 def front_line(results: Path, trial: str = "synth_pull_3mm") -> str:
     """Calibration and mask accuracy of one synthetic trial's front end (per-camera CSV)."""
     table = pd.read_csv(results / "validation" / f"{trial}_front.csv")
@@ -552,6 +567,8 @@ BLOCKS: tuple[Block, ...] = (
     Block("reconstruction-targets", "results/seeds", PIPELINE_SCRIPTS + ("seed_spread",),
           targets_table),
     Block("bench-precision", "results/seeds", PIPELINE_SCRIPTS, bench_precision_line),
+    Block("surface-strain", "results", PIPELINE_SCRIPTS, strain_table),
+    Block("oracle-surface-strain", "results/oracle", ORACLE_SCRIPTS, strain_table),
 )
 BLOCKS_BY_NAME = {block.name: block for block in BLOCKS}
 # Generated figures copied into docs/images (results-relative source, docs target).
