@@ -487,6 +487,44 @@ def test_trajectories_h5_errors(tmp_path):
         import_trajectories_h5(path, mm_per_unit=-2)
 
 
+def test_trajectories_h5_values_are_checked(tmp_path):
+    """Issue 20: colours 0-255, non-increasing or non-finite times and NaN where the
+    point is not marked missing are clear errors; NaN where valid = False is missing."""
+    rng = np.random.default_rng(3)
+    cases = {
+        "colors": ("colors", lambda d: d["colors"] * 255, r"colors has values outside \[0, 1\]"
+                   r".*divided by 255"),
+        "opacity": ("opacity", lambda d: d["opacity"] + 2, r"opacity has values outside"),
+        "zero_times": ("time_s", lambda d: np.zeros(3), r"time_s must be strictly increasing"),
+        "inf_time": ("time_s", lambda d: np.array([0.0, np.inf, 2.0]), r"time_s contains NaN"),
+    }
+    for stem, (key, change, message) in cases.items():
+        data = trajectories_data(rng)
+        data[key] = change(data).astype(data[key].dtype)
+        path = write_artifact(tmp_path / f"{stem}.h5", "trajectories", data)
+        with pytest.raises(InputError, match=rf"{stem}\.h5.*{message}"):
+            import_trajectories_h5(path)
+    # NaN in a point marked missing: kept as missing; elsewhere: frame and point named.
+    data = trajectories_data(rng)
+    data["valid"][:] = True
+    data["valid"][1, 4] = False
+    data["positions"][1, 4] = np.nan
+    path = write_artifact(tmp_path / "missing.h5", "trajectories", data)
+    out = import_trajectories_h5(path, mm_per_unit=2.0)
+    assert np.isnan(out["positions"][1, 4]).all() and not out["valid"][1, 4]
+    np.testing.assert_allclose(out["positions"][0], data["positions"][0] * 2, **TOL)
+    data["positions"][2, 7, 1] = np.nan
+    path = write_artifact(tmp_path / "nan.h5", "trajectories", data)
+    with pytest.raises(InputError, match=r"nan\.h5: dataset positions is NaN or inf at frame 2, "
+                                         r"point 7 .*valid = False"):
+        import_trajectories_h5(path)
+    del data["valid"]
+    path = write_artifact(tmp_path / "novalid.h5", "trajectories", data)
+    with pytest.raises(InputError, match=r"novalid\.h5: dataset positions is NaN or inf at "
+                                         r"frame 1, point 4 \(2 entries\)"):
+        import_trajectories_h5(path)
+
+
 # --------------------------------------------------------------------- dispatch
 
 

@@ -219,10 +219,15 @@ def _columns(vertices: np.ndarray, names: tuple[str, ...], path: Path) -> np.nda
     return out
 
 
-def _to_float32(values: np.ndarray, what: str, path) -> np.ndarray:
+def _to_float32(values: np.ndarray, what: str, path, *, missing=None) -> np.ndarray:
+    """float32 copy; refuses values that overflow it (``missing``: (T, N) entries that
+    may be non-finite, checked by the caller)."""
     with np.errstate(over="ignore", invalid="ignore"):
         out = values.astype(np.float32)
-    if not np.isfinite(out).all():
+    finite = np.isfinite(out)
+    if missing is not None:
+        finite |= missing[..., None]
+    if not finite.all():
         raise InputError(
             f"{path}: {what} overflows float32 after unit conversion; expected "
             f"values below {float(np.finfo(np.float32).max):.3g}"
@@ -595,14 +600,60 @@ def import_trajectories_h5(
     path = Path(path)
     scale_mm = _check_mm_per_unit(mm_per_unit, path)
     artifact = read_artifact(path, "trajectories")
+    data = artifact.data
+    n_frames, n_points = np.shape(data["positions"])[:2]
+    # The values every consumer relies on, not only the format: finite, increasing
+    # times; colours and opacity in [0, 1]; no NaN except where `valid` marks a point
+    # missing (the one way to say "missing").
+    _resolve_time(n_frames, None, data["time_s"], f"{path}: dataset time_s")
+    for name in ("colors", "opacity"):
+        if name in data:
+            _check_unit_interval(np.asarray(data[name], dtype=np.float64), name, path)
+    valid = (np.asarray(data["valid"], dtype=bool) if "valid" in data
+             else np.ones((n_frames, n_points), dtype=bool))
     out: dict[str, np.ndarray] = {}
-    for name, values in artifact.data.items():
+    for name, values in data.items():
         dtype = np.dtype(artifact.format.dataset(name).dtype)
+        values = np.asarray(values)
         if name in ("positions", "scales"):
-            out[name] = _to_float32(np.asarray(values, dtype=np.float64) * scale_mm, name, path)
+            per_frame = values.ndim == 3
+            _check_finite_where_valid(values, valid if per_frame else None, name, path)
+            missing = (~np.isfinite(values)).any(axis=-1) if per_frame else None
+            scaled = np.asarray(values, dtype=np.float64) * scale_mm
+            out[name] = _to_float32(scaled, name, path, missing=missing)
         else:
+            if values.dtype.kind == "f" and name != "time_s":
+                per_frame = values.shape[:2] == (n_frames, n_points)
+                _check_finite_where_valid(values, valid if per_frame else None, name, path)
             out[name] = np.ascontiguousarray(values, dtype=dtype)
     return out
+
+
+def _check_unit_interval(values: np.ndarray, name: str, path) -> None:
+    finite = values[np.isfinite(values)]
+    if finite.size and (finite.min() < 0.0 or finite.max() > 1.0):
+        hint = (" - colours stored as 0-255 must be divided by 255"
+                if name == "colors" and finite.max() <= 255 else "")
+        raise InputError(f"{path}: dataset {name} has values outside [0, 1] (range "
+                         f"{finite.min():g} .. {finite.max():g}); expected values in [0, 1]"
+                         f"{hint}")
+
+
+def _check_finite_where_valid(values: np.ndarray, valid, name: str, path) -> None:
+    """NaN or inf only where ``valid`` (T, N) marks the point missing; else an error
+    naming the first bad frame and point (or point, for static datasets)."""
+    bad = ~np.isfinite(values)
+    if bad.ndim > (2 if valid is not None else 1):
+        bad = bad.reshape(*bad.shape[:2 if valid is not None else 1], -1).any(axis=-1)
+    if valid is not None:
+        bad &= valid
+    if bad.any():
+        where = np.unravel_index(int(np.argmax(bad)), bad.shape)
+        at = (f"frame {int(where[0])}, point {int(where[1])}" if valid is not None
+              and bad.ndim == 2 else f"point {int(where[0])}")
+        raise InputError(f"{path}: dataset {name} is NaN or inf at {at} ({int(bad.sum())} "
+                         f"entries), where the point is not marked missing; mark missing "
+                         f"points with valid = False, or give finite values")
 
 
 # ------------------------------------------------------------------------- dispatch
