@@ -207,8 +207,8 @@ def test_study_errors_name_the_sheet_row_and_field(tmp_path):
     root = _checkout(tmp_path)
     (root / "config" / "t.tsv").write_text(SHEET.replace("synth\tpull\t\tsynthetic",
                                                          "synth\tstretch\t\tsynthetic"))
-    with pytest.raises(InputError, match=r"t\.tsv: invalid trial sheet:\n  row 3 \(synth\), "
-                                         r"condition: 'stretch' is not one of"):
+    with pytest.raises(InputError, match=r"t\.tsv: invalid trial sheet:\n  line 4 "
+                                         r"\(trial synth\), condition: 'stretch' is not one of"):
         Study(load_config(workdir=root), workdir=root)
     (root / "config" / "t.tsv").write_text(SHEET.replace("synth_oracle\tpull\tsynth\t",
                                                          "synth_oracle\tpull\tnowhere\t"))
@@ -311,13 +311,37 @@ def test_a_ply_4dgs_row_takes_its_times_from_an_export_record(tmp_path):
         Study(load_config(workdir=root), workdir=root)
     # Without a record, fps and mm_per_unit are required; a record is for ply-4dgs only.
     sheet.write_text(header + row.format(mm="", fps="", rec=""))
-    with pytest.raises(InputError, match=r"row 1 \(ply\), row: 'fps' is a required property"):
+    with pytest.raises(InputError, match=r"line 2 \(trial ply\), row: 'fps' is a required "
+                                         r"property"):
         Study(load_config(workdir=root), workdir=root)
     sheet.write_text(header + row.format(mm="1", fps="20", rec="dnerf").replace(
         "ply-4dgs", "npy-xyzrgb"))
-    with pytest.raises(InputError, match=r"row 1 \(ply\), source_format: 'ply-4dgs' was "
-                                         r"expected"):
+    with pytest.raises(InputError, match=r"line 2 \(trial ply\), source_format: 'ply-4dgs' "
+                                         r"was expected"):
         Study(load_config(workdir=root), workdir=root)
     sheet.write_text(SHEET)
     assert Study(load_config(workdir=root), workdir=root).import_inputs("tube_pull") == {
         "source": "results/examples/tube_pull_2mm.npy"}
+
+
+def test_sheet_typos_line_breaks_and_lines_are_named(tmp_path):
+    """Issue 20 (items 4, 9, 11): an unknown column names the nearest known one; a cell
+    with a line break is refused; errors name the file's line (comments counted)."""
+    from vessel4d.study import Study, load_config
+
+    root = _checkout(tmp_path)
+    sheet = root / "config" / "t.tsv"
+    header = "trial\tcondition\tsource\tsource_format\tmm_per_unit\tfps\trois\tcuration"
+    good = "tube\tpull\tx.npy\tnpy-xyzrgb\t1\t20\t\t"
+    sheet.write_text(header + "\treplicat\n" + good + "\tA\n")
+    with pytest.raises(InputError, match=r"t\.tsv: trial sheet has unknown column\(s\) "
+                                         r"'replicat' \(did you mean 'replicate'\?\)"):
+        Study(load_config(workdir=root), workdir=root)
+    sheet.write_text(header + '\n# a comment\n\n' + good + '\nbad\tpull\tx.npy\tnpy-xyzrgb'
+                     '\t-1\t20\t\t\n')
+    with pytest.raises(InputError, match=r"line 5 \(trial bad\), mm_per_unit"):
+        Study(load_config(workdir=root), workdir=root)
+    sheet.write_text(header + '\n' + good.replace("tube", '"tube\n"', 1) + "\n")
+    with pytest.raises(InputError, match=r"line 2, column trial: the cell 'tube\\n' holds a "
+                                         r"line break"):
+        Study(load_config(workdir=root), workdir=root)

@@ -29,6 +29,7 @@ The validation tables keep the base trials (one sample per condition, as the pap
 from __future__ import annotations
 
 import copy
+import difflib
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -250,6 +251,15 @@ def _number_or_text(value):
         return value
 
 
+def _data_lines(path: Path) -> list[int]:
+    """1-based file line of each data row of a sheet (after the header), as pandas reads
+    it (comment-only and blank lines skipped)."""
+    numbers = [k for k, line in enumerate(path.read_text(encoding="utf-8").splitlines(),
+                                          start=1)
+               if line.strip() and not line.lstrip().startswith("#")]
+    return numbers[1:]
+
+
 def read_sheet(path: str | os.PathLike, *, kind: str, key: str, columns: Sequence[str],
                schema: Mapping, config_key: str) -> pd.DataFrame:
     """A tab-separated sheet, checked row by row against ``schema``.
@@ -260,8 +270,9 @@ def read_sheet(path: str | os.PathLike, *, kind: str, key: str, columns: Sequenc
     Raises
     ------
     InputError
-        Naming the sheet, the row and the column: a missing file or column, a cell
-        the schema rejects, a repeated name.
+        Naming the sheet, the line and the column: a missing file or column, an unknown
+        column (with the nearest known one), a cell with a line break or control
+        character, a cell the schema rejects, a repeated name.
     """
     path = Path(path)
     if not path.is_file():
@@ -271,17 +282,36 @@ def read_sheet(path: str | os.PathLike, *, kind: str, key: str, columns: Sequenc
     if missing:
         raise InputError(f"{path}: {kind} sheet is missing column(s) {', '.join(missing)}; "
                          f"expected columns: {', '.join(columns)}")
+    known = list(schema.get("properties", {}))
+    unknown = [c for c in sheet.columns if c not in known]
+    if unknown:
+        # A typo (`segmentaton`, `replicat`) would otherwise be ignored silently.
+        hints = []
+        for column in unknown:
+            close = difflib.get_close_matches(str(column), known, n=1, cutoff=0.6)
+            hints.append(f"{column!r}" + (f" (did you mean {close[0]!r}?)" if close else ""))
+        raise InputError(f"{path}: {kind} sheet has unknown column(s) {', '.join(hints)}; "
+                         f"known columns: {', '.join(known)}")
+    lines = _data_lines(path)
+    for column in sheet.columns:
+        bad = sheet[column].str.contains(r"[\r\n\t\x00-\x08\x0b\x0c\x0e-\x1f]", regex=True)
+        if bad.any():
+            k = int(bad.to_numpy().argmax())
+            raise InputError(f"{path}: line {lines[k]}, column {column}: the cell "
+                             f"{sheet[column].iloc[k]!r} holds a line break or control "
+                             f"character")
     sheet = sheet.replace("", None)
     for column in NUMERIC_COLUMNS:
         if column in sheet.columns:
             sheet[column] = sheet[column].map(_number_or_text, na_action="ignore")
     validator = _validator(schema, set_defaults=False)
     problems = []
-    for number, row in enumerate(sheet.to_dict("records"), start=1):
+    for number, row in enumerate(sheet.to_dict("records")):
         record = {k: v for k, v in row.items() if v is not None and not pd.isna(v)}
         for error in validator.iter_errors(record):
             field = _where(error) if error.absolute_path else "row"
-            problems.append(f"row {number} ({record.get(key, '?')}), {field}: {error.message}")
+            problems.append(f"line {lines[number]} ({key} {record.get(key, '?')}), {field}: "
+                            f"{error.message}")
     if problems:
         raise InputError(f"{path}: invalid {kind} sheet:\n  " + "\n  ".join(problems[:10]))
     repeated = sheet[key][sheet[key].duplicated()].tolist()
