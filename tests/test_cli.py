@@ -193,3 +193,21 @@ def test_import_of_reference_plys_with_the_export_record(tmp_path):
                str(record), "--out", str(tmp_path / "t2.h5"), check=False)
     assert bad.returncode == 1 and "4 PLY files, but the export" in bad.stderr
     assert not (tmp_path / "t2.h5").exists()
+
+
+def test_a_bad_out_path_is_one_clear_line(tmp_path):
+    """Issue 20 (item 3): --out naming a folder for a file, or a path under a file, is one
+    line naming the path, exit 1, no traceback and nothing written."""
+    npy = tmp_path / "tube.npy"
+    _cli("example-tube", "--frames", "4", "--out", str(npy))
+    (tmp_path / "afile").write_text("")
+    (tmp_path / "adir").mkdir()
+    for out, hint in ((tmp_path / "adir", "a folder is where the output file should go"),
+                      (tmp_path / "afile" / "t.h5", "a file is in the way of a folder")):
+        done = _cli("import", str(npy), "--format", "npy-xyzrgb", "--fps", "10", "--out",
+                    str(out), check=False)
+        assert done.returncode == 1 and "Traceback" not in done.stderr, done.stderr
+        assert f"vessel4d import: cannot write {out.parent if 'afile' in str(out) else out}" \
+            in done.stderr and hint in done.stderr, done.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["adir", "afile", "tube.npy"]
+    assert not any((tmp_path / "adir").iterdir())

@@ -466,7 +466,20 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    args.func(args)
+    try:
+        args.func(args)
+    except (FileExistsError, IsADirectoryError, NotADirectoryError, PermissionError) as exc:
+        # A bad --out (a file where a folder is needed, a folder where a file is, no
+        # permission) is the user's path, not a bug: one line naming it, no traceback.
+        target = exc.filename2 if isinstance(exc, IsADirectoryError) and exc.filename2 \
+            else exc.filename
+        hint = {FileExistsError: "a file is in the way of a folder the output needs",
+                IsADirectoryError: "a folder is where the output file should go",
+                NotADirectoryError: "a file is in the way of a folder the output needs",
+                PermissionError: "no permission"}[type(exc)]
+        print(f"vessel4d {args.command}: cannot write {target}: {hint} ({exc.strerror})",
+              file=sys.stderr)
+        return 1
     return 0
 
 
