@@ -211,3 +211,24 @@ def test_a_bad_out_path_is_one_clear_line(tmp_path):
             in done.stderr and hint in done.stderr, done.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["adir", "afile", "tube.npy"]
     assert not any((tmp_path / "adir").iterdir())
+
+
+def test_analyze_checks_its_files_before_the_first_stage(tmp_path):
+    """Issue 20 (item 7): a bad ROI or curation file stops `vessel4d analyze` before any
+    artifact is written."""
+    npy = tmp_path / "tube.npy"
+    _cli("example-tube", "--frames", "4", "--out", str(npy))
+    traj = tmp_path / "traj.h5"
+    _cli("import", str(npy), "--format", "npy-xyzrgb", "--fps", "10", "--out", str(traj))
+    rois = tmp_path / "rois.yaml"
+    rois.write_text("rois:\n  - {name: A, center_mm: [0, 0, 0], radius_mm: 6}\n")
+    bad_rois = tmp_path / "bad_rois.yaml"
+    bad_rois.write_text("rois:\n  - {name: A, centre_mm: [0, 0, 0], radius_mm: 6}\n")
+    bad_curation = tmp_path / "cur.yaml"
+    bad_curation.write_text("remove_cluster: [[0, 0, 0]]\n")
+    for extra, message in ((["--rois", str(bad_rois)], "bad_rois.yaml"),
+                           (["--rois", str(rois), "--curation", str(bad_curation)], "cur.yaml")):
+        out = tmp_path / "out"
+        done = _cli("analyze", str(traj), *extra, "--out", str(out), check=False)
+        assert done.returncode == 1 and message in done.stderr, done.stderr
+        assert not out.exists()

@@ -80,6 +80,16 @@ def analyze(trajectories, rois, out_dir, *, curation=None, primary_variant="scf"
     unknown = set(settings) - {k for values in chosen.values() for k in values}
     if unknown:
         raise TypeError(f"analyze: unknown settings {sorted(unknown)}")
+    # Every input file is checked before the first stage: a typo in the ROI or curation
+    # file must not cost the whole chain.
+    from vessel4d.io import open_artifact
+    from vessel4d.io.regions import read_curation, read_rois
+
+    with open_artifact(trajectories, "trajectories"):
+        pass
+    read_rois(rois)
+    if curation:
+        read_curation(curation)
     out = Path(out_dir)
     stages.cluster_trajectories(trajectories, out / "clusters.h5", **chosen["filter"],
                                 **chosen["cluster"])
