@@ -336,6 +336,8 @@ def plot_agreement(reference, measured, labels, path, *, quantity: str, unit: st
             ax_a.set_xlim(lim)
             ax_a.set_ylim(lim)
             ax_a.set_aspect("equal", adjustable="box")
+            # A dimensionless quantity ("-") labels its axes "(-)" but not its numbers.
+            value_unit = "" if unit in ("", "-", "1") else f" {unit}"
             ax_a.set_xlabel(f"{quantity} GT ({unit})")
             ax_a.set_ylabel(f"{quantity} Ours ({unit})")
             ax_a.set_title("(A) Correlation", loc="left")
@@ -343,7 +345,7 @@ def plot_agreement(reference, measured, labels, path, *, quantity: str, unit: st
             box = ax_a.text(
                 0.03, 0.97,
                 f"slope = {_num(stats['slope'])}\n"
-                f"intercept = {_num(stats['intercept'])} {unit}\n"
+                f"intercept = {_num(stats['intercept'])}{value_unit}\n"
                 f"$R^2$ = {r2}   (n = {stats['n']})",
                 transform=ax_a.transAxes, ha="left", va="top", fontsize=8,
                 bbox={"boxstyle": "round,pad=0.3", "fc": "white", "ec": "0.7", "alpha": 0.9},
@@ -367,7 +369,7 @@ def plot_agreement(reference, measured, labels, path, *, quantity: str, unit: st
             ax_b.margins(x=0.08)
             # Values beside the frame, never on top of a data point.
             for name, value, ls, color in lines:
-                ax_b.annotate(f"{name}\n{_num(value)} {unit}", (1.0, value),
+                ax_b.annotate(f"{name}\n{_num(value)}{value_unit}", (1.0, value),
                               xycoords=("axes fraction", "data"), xytext=(3, 0),
                               textcoords="offset points", ha="left", va="center",
                               fontsize=8, color=color, annotation_clip=False)
@@ -1055,7 +1057,7 @@ def plot_roi_timeseries(time_s, displacement_mm, stress_mpa, rois, path, *, titl
     panels = [("displacement_mm", displacement_mm, "median displacement (mm)"),
               ("stress_mpa", stress_mpa, "median |σ_e| (MPa)")]
     if strain is not None:
-        panels.append(("strain", strain, "median strain E1 (–)"))
+        panels.append(("strain", strain, "median strain E1 (-)"))
     for name, values, _ in panels:
         arr = np.asarray(values, dtype=np.float64)
         if arr.shape != (len(rois), t.size):
