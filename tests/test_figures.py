@@ -746,8 +746,13 @@ def test_pipeline_figure_draws_each_stage(tmp_path, monkeypatch):
     panels = drawn[0][:6]
     titles = [t for t, _, _ in panels]
     assert titles[0] == "a  raw view (cam3)" and titles[5] == "f  stress proxy, frame 7"
-    assert titles[3] == "d  Gaussians at t = 0 (200)"
-    assert titles[4] == "e  clusters, locked graph (12 / 11)"
+    assert titles[3] == "d  200 Gaussians, t = 0"
+    assert titles[4] == "e  clusters, graph (12 v, 11 e)"
+    # Panels a and b show the part of the image around the mask (rows 10-19, cols 5-49).
+    from vessel4d.figures import _mask_box
+
+    x0, x1, y0, y1 = _mask_box(mask)
+    assert x0 < 5 and x1 > 49 and y0 < 10 and y1 > 19 and x1 - x0 < 60
     np.testing.assert_array_equal(panels[0][1][0], raw)
     assert np.asarray(panels[1][1][1])[15, 10, 3] > 0 and np.asarray(panels[1][1][1])[0, 0, 3] == 0
     np.testing.assert_allclose(panels[3][2][0].get_offsets(), gaussians[:, :2])

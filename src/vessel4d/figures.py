@@ -1267,7 +1267,8 @@ def plot_pipeline(stages, path, *, title: str, synthetic: bool = True,
     stages : dict
         ``raw`` (H, W, 3) uint8: one camera view at t = 0; ``mask`` (H, W) bool: its
         vessel mask; ``crop`` (h, w, 3) uint8: the prepared (cropped, masked) view the
-        reconstruction fits; ``view``: its camera name; ``gaussians`` (N, 3) mm and
+        reconstruction fits, and optionally ``crop_mask`` (h, w) bool, its mask; ``view``:
+        its camera name (panels a-c show the part of each image around its mask); ``gaussians`` (N, 3) mm and
         ``gaussian_colors`` (N, 3) in [0, 1]: the primitives at t = 0; ``clustered`` (M, 3)
         mm and ``cluster_labels`` (M,) int: the kept primitives and their clusters;
         ``rest`` (K, 3) mm and ``edges`` (E, 2): the locked graph; ``deformed`` (K, 3)
@@ -1316,26 +1317,37 @@ def plot_pipeline(stages, path, *, title: str, synthetic: bool = True,
                                 layout="constrained")
         try:
             (ax_raw, ax_mask, ax_crop), (ax_gauss, ax_graph, ax_stress) = axs
+            crop = np.asarray(stages["crop"])
+            crop_mask = stages.get("crop_mask")
+            box = _mask_box(mask)
             ax_raw.imshow(raw)
             ax_mask.imshow(raw)
             overlay = np.zeros((*mask.shape, 4))
             overlay[mask] = (1.0, 0.1, 0.6, 0.55)
             ax_mask.imshow(overlay)
-            ax_crop.imshow(np.asarray(stages["crop"]))
-            for ax, text in ((ax_raw, f"a  raw view ({stages['view']})"),
-                             (ax_mask, "b  vessel mask"), (ax_crop, "c  prepared view")):
-                ax.set_title(text, loc="left")
+            ax_crop.imshow(crop)
+            for ax, text, (x0, x1, y0, y1) in (
+                    (ax_raw, f"a  raw view ({stages['view']})", box),
+                    (ax_mask, "b  vessel mask", box),
+                    (ax_crop, "c  prepared view", _mask_box(
+                        np.ones(crop.shape[:2], bool) if crop_mask is None
+                        else np.asarray(crop_mask, bool)))):
+                ax.set_xlim(x0, x1)
+                ax.set_ylim(y1, y0)
+                ax.set_title(text, loc="left", fontsize=8)
                 ax.set_axis_off()
             ax_gauss.scatter(gaussians[:, a], gaussians[:, b], s=0.6, c=colours, lw=0)
-            ax_gauss.set_title(f"d  Gaussians at t = 0 ({len(gaussians)})", loc="left")
+            ax_gauss.set_title(f"d  {len(gaussians)} Gaussians, t = 0", loc="left",
+                               fontsize=8)
             palette = plt.get_cmap("tab20")
-            ax_graph.scatter(clustered[:, a], clustered[:, b], s=0.6, lw=0,
+            # Thin light edges under the clusters: both must stay readable.
+            ax_graph.add_collection(LineCollection(rest[:, [a, b]][edges], colors="0.55",
+                                                   linewidths=0.15, zorder=1))
+            ax_graph.scatter(clustered[:, a], clustered[:, b], s=1.5, lw=0, zorder=2,
                              c=[palette(int(k) % 20) if k >= 0 else (0.8, 0.8, 0.8, 1)
                                 for k in labels])
-            ax_graph.add_collection(LineCollection(rest[:, [a, b]][edges], colors="0.15",
-                                                   linewidths=0.25))
-            ax_graph.set_title(f"e  clusters, locked graph ({len(rest)} / {len(edges)})",
-                               loc="left")
+            ax_graph.set_title(f"e  clusters, graph ({len(rest)} v, {len(edges)} e)",
+                               loc="left", fontsize=8)
             vmax = max(float(np.percentile(stress, 99)), 1e-9) if stress.size else 1.0
             norm = mcolors.Normalize(0.0, vmax)
             ax_stress.add_collection(LineCollection(rest[:, [a, b]][edges], colors="0.88",
@@ -1344,7 +1356,8 @@ def plot_pipeline(stages, path, *, title: str, synthetic: bool = True,
                                    linewidths=0.7)
             lines.set_array(stress)
             ax_stress.add_collection(lines)
-            ax_stress.set_title(f"f  stress proxy, frame {stages['frame']}", loc="left")
+            ax_stress.set_title(f"f  stress proxy, frame {stages['frame']}", loc="left",
+                                fontsize=8)
             fig.colorbar(ScalarMappable(norm=norm, cmap="viridis"), ax=ax_stress,
                          label="|σ_e| (MPa)", shrink=0.8,
                          extend="max" if stress.size and stress.max() > vmax else "neither")
@@ -1357,3 +1370,16 @@ def plot_pipeline(stages, path, *, title: str, synthetic: bool = True,
             save_png(fig, path, dpi)
         finally:
             plt.close(fig)
+
+
+def _mask_box(mask, *, margin: float = 0.12) -> tuple[float, float, float, float]:
+    """(x0, x1, y0, y1) pixel limits around a mask's pixels, ``margin`` of its size on
+    each side (the whole image for an empty mask), as square as the image allows."""
+    mask = np.asarray(mask, dtype=bool)
+    h, w = mask.shape
+    ys, xs = np.nonzero(mask)
+    if xs.size == 0:
+        return -0.5, w - 0.5, -0.5, h - 0.5
+    cx, cy = (xs.min() + xs.max()) / 2, (ys.min() + ys.max()) / 2
+    half = max(xs.max() - xs.min(), ys.max() - ys.min(), 8) * (0.5 + margin)
+    return cx - half, cx + half, cy - half, cy + half

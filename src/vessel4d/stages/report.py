@@ -222,23 +222,25 @@ def pipeline_figure(frames_path: PathLike, masks_path: PathLike, views_path: Pat
     variant, peak = result.attrs["primary_variant"], int(result.attrs["peak_frame"])
     with open_artifact(masks_path, "masks") as m:
         view = int(np.argmax(m["coverage"][:, 0]))
-        name = str(m["view_names"][view])
+        name = str(m["view_names"].asstr()[view])
         mask = m["masks"][view, 0]
     with open_artifact(frames_path, "frames") as f:
-        names = [str(n) for n in f["view_names"][:]]
+        names = list(f["view_names"].asstr()[()])
         raw = f["images"][names.index(name), 0]
     with open_artifact(views_path, "views") as v:
-        names = [str(n) for n in v["view_names"][:]]
+        names = list(v["view_names"].asstr()[()])
         if name not in names:
             raise InputError(f"{views_path}: no view {name!r} (views: {names})")
         crop = v["images"][names.index(name), 0]
+        crop_mask = v["masks"][names.index(name), 0]
     traj = read_artifact(trajectories, "trajectories")
     cl = read_artifact(clusters, "clusters")
     keep = cl["keep"].astype(bool)
     positions = traj["positions"][0]
     deformed = read_artifact(tracks, "tracks")[f"{variant}/vertices"][peak]
     figures.plot_pipeline(
-        {"raw": raw, "mask": mask, "crop": crop, "view": name, "gaussians": positions,
+        {"raw": raw, "mask": mask, "crop": crop, "crop_mask": crop_mask, "view": name,
+         "gaussians": positions,
          "gaussian_colors": traj["colors"], "clustered": positions[keep],
          "cluster_labels": cl["labels"][keep], "rest": result["rest_positions"],
          "edges": result["edges"], "deformed": deformed,
@@ -255,7 +257,7 @@ def views_video(frames_path: PathLike, out_mp4: PathLike, *, synthetic: bool) ->
 
     with open_artifact(frames_path, "frames") as frames:
         write_views_video(frames["images"], out_mp4,
-                          view_names=[str(n) for n in frames["view_names"][:]],
+                          view_names=list(frames["view_names"].asstr()[()]),
                           time_s=frames["time_s"][:], fps=float(frames.attrs["fps"]),
                           synthetic=synthetic,
                           title=f"{Path(frames_path).parent.name}: camera views")
