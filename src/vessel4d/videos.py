@@ -350,6 +350,11 @@ def write_views_video(images, path, *, view_names, time_s, fps: float, title: st
                 cv2.putText(canvas, names[view], (x0 + 4, y0 + th + 4),
                             cv2.FONT_HERSHEY_SIMPLEX, scale * 0.8, (255, 255, 255), 1,
                             cv2.LINE_AA)
+            # White gutters: the (mostly black) views would otherwise run together.
+            for c in range(1, cols):
+                canvas[banner:, c * tile_w - 1:c * tile_w + 1] = 255
+            for r in range(1, rows):
+                canvas[banner + r * tile_h - 1:banner + r * tile_h + 1] = 255
             yield canvas
 
     _encode_mp4(frames(), path, (w, h), fps)
