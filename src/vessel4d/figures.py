@@ -870,6 +870,17 @@ def plot_regional_bars(rois, groups, path, *, quantity: str, unit: str, title: s
     if any(v.shape != (R,) for d in dots.values() for v in d.values()):
         raise InputError(f"trial values must have one value per ROI, shape ({R},)")
     show_values = (R * S <= 12) if value_labels is None else bool(value_labels)
+    # One resolution for every label, ~1 % of the largest bar: small values then print
+    # as short as large ones (0.005 beside 0.309, not 0.00461) and never run together.
+    largest = max([float(np.nanmax(np.abs(np.asarray(v, float)), initial=0.0))
+                   for v in groups.values()] + [1e-12])
+    decimals = max(0, 2 - math.floor(math.log10(largest)))
+
+    def label_text(value: float) -> str:
+        if not math.isfinite(value):
+            return "n/a"
+        return f"{value:.{decimals}f}".replace("-", "\u2212")
+
     # Labels are turned upright when a bar is too narrow for a horizontal number.
     figw = min(_PAGE_WIDTH_IN, max(3.5, 0.45 * R * S + 1.2))
     vertical = (figw - 1.0) / (R * S) < 0.42
@@ -903,7 +914,8 @@ def plot_regional_bars(rois, groups, path, *, quantity: str, unit: str, title: s
                     top = np.where(ok, np.fmax(high, arr), arr)
                 if show_values:
                     for xi, yi, v in zip(where, np.nan_to_num(top, nan=0.0), arr):
-                        ax.annotate(_num(v), (xi, yi), xytext=(0, 2), textcoords="offset points",
+                        ax.annotate(label_text(v), (xi, yi), xytext=(0, 2),
+                                    textcoords="offset points",
                                     ha="center", va="bottom", fontsize=7,
                                     rotation=90 if vertical else 0)
             labels = list(data)
