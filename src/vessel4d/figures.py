@@ -1233,7 +1233,8 @@ def plot_roi_locations(rest_mm, edges, membership, names, labels, path, *, title
     from matplotlib.collections import LineCollection
 
     with plt.rc_context(RC_PARAMS):
-        fig, axs = plt.subplots(2, 1, figsize=(width, min(9.0, width * sum(heights) + 1.6)),
+        # Capped: a tall figure does not fit the report page (nor a paper column).
+        fig, axs = plt.subplots(2, 1, figsize=(width, min(6.8, width * sum(heights) + 1.6)),
                                 dpi=dpi, layout="constrained",
                                 height_ratios=heights, squeeze=True)
         try:
