@@ -119,7 +119,7 @@ def _resolve_time(n_frames: int, fps, time_s, source) -> np.ndarray:
         first = int(np.flatnonzero(np.diff(times) <= 0)[0])
         raise InputError(
             f"{source}: time_s must be strictly increasing, but time_s[{first + 1}] = "
-            f"{times[first + 1]!r} <= time_s[{first}] = {times[first]!r}"
+            f"{float(times[first + 1])!r} <= time_s[{first}] = {float(times[first])!r}"
         )
     return np.ascontiguousarray(times)
 
