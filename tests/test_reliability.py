@@ -104,6 +104,31 @@ def _bad_out(folder: Path, kind: str) -> list[str]:
             "--out", str(out)]
 
 
+def _npy(folder: Path, change) -> list[str]:
+    npy = _example(folder)
+    array = np.load(npy)
+    change(array)
+    np.save(npy, array)
+    return ["import", str(npy), "--format", "npy-xyzrgb", "--fps", "10", "--out",
+            str(folder / "out" / "trajectories.h5")]
+
+
+def _truncated(folder: Path) -> list[str]:
+    traj = _trajectories(folder, lambda data: None)
+    data = traj.read_bytes()
+    traj.write_bytes(data[: len(data) // 2])
+    return _analyze_file(folder, traj)
+
+
+def _analyze_file(folder: Path, path: Path) -> list[str]:
+    return ["analyze", str(path), "--rois", str(_rois(folder)), "--out", str(folder / "out")]
+
+
+def _text_file(folder: Path, name: str) -> Path:
+    (folder / name).write_text("hello")
+    return folder / name
+
+
 def _flat(data):
     data["positions"][..., 2] = 0.0
 
@@ -120,6 +145,18 @@ CASES = (
          "dataset positions is NaN or inf at frame 2, point 7"),
     Case("trajectories-h5, NaN position marked valid = False (accepted: missing)",
          lambda f: _import(_trajectories(f, _nan_with(valid=True))), "", exit_code=0),
+    Case("npy-xyzrgb, colours in 0-255",
+         lambda f: _npy(f, lambda a: a.__setitem__((..., slice(3, 6)), a[..., 3:] * 255)),
+         "RGB values outside [0, 1]"),
+    Case("npy-xyzrgb, a NaN coordinate",
+         lambda f: _npy(f, lambda a: a.__setitem__((1, 5, 0), np.nan)),
+         "NaN or inf at frame 1, primitive 5, column 0"),
+    Case("import of a file that is not there",
+         lambda f: ["import", str(f / "absent.npy"), "--format", "npy-xyzrgb", "--fps", "10",
+                    "--out", str(f / "out.h5")], "file not found"),
+    Case("analyze a truncated trajectories.h5", _truncated, "traj.h5"),
+    Case("analyze a file that is not HDF5", lambda f: _analyze_file(f, _text_file(f, "notes.h5")),
+         "notes.h5"),
     Case("import --out is an existing folder", lambda f: _bad_out(f, "folder"),
          "a folder is where the output file should go"),
     Case("import --out lies under a file", lambda f: _bad_out(f, "under a file"),
