@@ -12,8 +12,10 @@ from __future__ import annotations
 
 import os
 import re
+import shutil
 import subprocess
 import sys
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -129,6 +131,41 @@ def _text_file(folder: Path, name: str) -> Path:
     return folder / name
 
 
+_SYNTHETIC_LOCK = threading.Lock()
+
+
+def _synthetic(folder: Path, part: str) -> Path:
+    """A copy of ``part`` (``recording`` or ``calibration``) of a small synthetic trial,
+    synthesized once per session beside the case folders."""
+    cache = folder.parent / "_synthetic"
+    with _SYNTHETIC_LOCK:
+        if not cache.is_dir():
+            done = _run(["synthesize", "--condition", "pull", "--frames", "3", "--scale",
+                         "0.25", "--lead-in-frames", "0", "--calibration-scale", "0.25",
+                         "--out", str(cache)], folder.parent)
+            assert done.returncode == 0, done.stderr[-2000:]
+    shutil.copytree(cache / part, folder / part)
+    return folder / part
+
+
+def _recording_without(folder: Path, camera: str) -> list[str]:
+    recording = _synthetic(folder, "recording")
+    shutil.rmtree(recording / camera)
+    return ["ingest", str(recording), "--out", str(folder / "frames.h5")]
+
+
+def _recording_with_a_broken_frame(folder: Path) -> list[str]:
+    recording = _synthetic(folder, "recording")
+    (recording / "cam3" / "000001.png").write_text("not an image")
+    return ["ingest", str(recording), "--out", str(folder / "frames.h5")]
+
+
+def _calibration_without(folder: Path, camera: str) -> list[str]:
+    stills = _synthetic(folder, "calibration")
+    (stills / f"{camera}.png").unlink()
+    return ["calibrate", "--folder", str(stills), "--out", str(folder / "calibration.h5")]
+
+
 def _flat(data):
     data["positions"][..., 2] = 0.0
 
@@ -157,6 +194,12 @@ CASES = (
     Case("analyze a truncated trajectories.h5", _truncated, "traj.h5"),
     Case("analyze a file that is not HDF5", lambda f: _analyze_file(f, _text_file(f, "notes.h5")),
          "notes.h5"),
+    Case("ingest a recording with a camera's folder missing",
+         lambda f: _recording_without(f, "cam9"), "cam9: image folder not found"),
+    Case("ingest a recording with an unreadable frame",
+         _recording_with_a_broken_frame, "cam3/000001.png: cannot read image"),
+    Case("calibrate a folder with a camera's still missing",
+         lambda f: _calibration_without(f, "cam4"), "lists ['cam4'], which have no image"),
     Case("import --out is an existing folder", lambda f: _bad_out(f, "folder"),
          "a folder is where the output file should go"),
     Case("import --out lies under a file", lambda f: _bad_out(f, "under a file"),
