@@ -1281,8 +1281,9 @@ def plot_pipeline(stages, path, *, title: str, synthetic: bool = True,
         ``raw`` (H, W, 3) uint8: one camera view at t = 0; ``mask`` (H, W) bool: its
         vessel mask; ``crop`` (h, w, 3) uint8: the prepared (cropped, masked) view the
         reconstruction fits, and optionally ``crop_mask`` (h, w) bool, its mask; ``view``:
-        its camera name (panels a-c show the part of each image around its mask); ``gaussians`` (N, 3) mm and
-        ``gaussian_colors`` (N, 3) in [0, 1]: the primitives at t = 0; ``clustered`` (M, 3)
+        its camera name (panels a-c show the part of each image around its mask);
+        ``gaussians`` (N, 3) mm and ``gaussian_colors`` (N, 3) in [0, 1]: the primitives
+        at t = 0; ``clustered`` (M, 3)
         mm and ``cluster_labels`` (M,) int: the kept primitives and their clusters;
         ``rest`` (K, 3) mm and ``edges`` (E, 2): the locked graph; ``deformed`` (K, 3)
         mm, ``edge_stress`` (E,) MPa (|sigma_e|) and ``frame``: the stress map's frame.

@@ -329,6 +329,10 @@ def write_views_video(images, path, *, view_names, time_s, fps: float, title: st
     heading = plot_title(title, synthetic)
     scale = banner / 2 / 30.0  # cv2's Hershey font is ~30 px tall at scale 1
 
+    # The names do not change between frames: measure them once.
+    name_sizes = [cv2.getTextSize(name, cv2.FONT_HERSHEY_SIMPLEX, scale * 0.8, 1)[0]
+                  for name in names]
+
     def frames():
         for k in range(n_frames):
             canvas = np.full((h, w, 3), 255, np.uint8)
@@ -344,8 +348,7 @@ def write_views_video(images, path, *, view_names, time_s, fps: float, title: st
                 y0, x0 = banner + r * tile_h, c * tile_w
                 canvas[y0:y0 + tile_h, x0:x0 + tile_w] = tile
                 # The name on a dark box: readable over any image.
-                (tw, th), _ = cv2.getTextSize(names[view], cv2.FONT_HERSHEY_SIMPLEX,
-                                              scale * 0.8, 1)
+                tw, th = name_sizes[view]
                 cv2.rectangle(canvas, (x0, y0), (x0 + tw + 8, y0 + th + 8), (0, 0, 0), -1)
                 cv2.putText(canvas, names[view], (x0 + 4, y0 + th + 4),
                             cv2.FONT_HERSHEY_SIMPLEX, scale * 0.8, (255, 255, 255), 1,

@@ -28,6 +28,7 @@ from vessel4d.editor.model import EditError
 from vessel4d.editor.picking import in_rectangle, pick_sphere, pick_vertex, project
 from vessel4d.io.regions import Roi, vertex_set_roi
 from vessel4d.metrics import sphere_roi
+from vessel4d.metrics import vertex_set_roi as vertex_set_members
 
 # The names read_rois accepts (short names used in tables and file names).
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
@@ -193,8 +194,9 @@ class RoiModel:
         roi = self._roi(index)
         if not roi.is_vertex_set:
             return sphere_roi(self._graph(), roi.center_mm, roi.radius_mm)
-        nearest, distance = self._nearest(roi)
-        return np.unique(nearest[distance <= roi.tolerance_mm])
+        # The metrics stage's own matching, so the editor shows what the workflow counts.
+        return vertex_set_members(self._graph(), roi.vertices_mm,
+                                  tolerance_mm=roi.tolerance_mm)[0]
 
     def unmatched(self, index: int) -> np.ndarray:
         """Indices into ``vertices_mm`` of ROI ``index`` that match no graph vertex

@@ -217,9 +217,17 @@ def pipeline_figure(frames_path: PathLike, masks_path: PathLike, views_path: Pat
     peak frame (primary variant); :func:`vessel4d.figures.plot_pipeline`."""
     from vessel4d import figures
     from vessel4d.io import open_artifact
+    from vessel4d.stages.common import _primitives_at_t0
 
-    result = read_artifact(metrics_path, "metrics")
-    variant, peak = result.attrs["primary_variant"], int(result.attrs["peak_frame"])
+    # One frame of each artifact is drawn: read that frame, not the whole time series.
+    with open_artifact(metrics_path, "metrics") as result:
+        variant, peak = result.attrs["primary_variant"], int(result.attrs["peak_frame"])
+        rest, edges = result["rest_positions"][:], result["edges"][:]
+        stress = np.abs(result[f"{variant}/edge_stress_mpa"][peak])
+    with open_artifact(tracks, "tracks") as tr:
+        deformed = tr[f"{variant}/vertices"][peak]
+    with open_artifact(clusters, "clusters") as cl:
+        keep, labels = cl["keep"][:].astype(bool), cl["labels"][:]
     with open_artifact(masks_path, "masks") as m:
         view = int(np.argmax(m["coverage"][:, 0]))
         name = str(m["view_names"].asstr()[view])
@@ -233,18 +241,13 @@ def pipeline_figure(frames_path: PathLike, masks_path: PathLike, views_path: Pat
             raise InputError(f"{views_path}: no view {name!r} (views: {names})")
         crop = v["images"][names.index(name), 0]
         crop_mask = v["masks"][names.index(name), 0]
-    traj = read_artifact(trajectories, "trajectories")
-    cl = read_artifact(clusters, "clusters")
-    keep = cl["keep"].astype(bool)
-    positions = traj["positions"][0]
-    deformed = read_artifact(tracks, "tracks")[f"{variant}/vertices"][peak]
+    t0 = _primitives_at_t0(trajectories)
+    positions = t0["positions"]
     figures.plot_pipeline(
         {"raw": raw, "mask": mask, "crop": crop, "crop_mask": crop_mask, "view": name,
-         "gaussians": positions,
-         "gaussian_colors": traj["colors"], "clustered": positions[keep],
-         "cluster_labels": cl["labels"][keep], "rest": result["rest_positions"],
-         "edges": result["edges"], "deformed": deformed,
-         "edge_stress": np.abs(result[f"{variant}/edge_stress_mpa"][peak]), "frame": peak},
+         "gaussians": positions, "gaussian_colors": t0["colors"],
+         "clustered": positions[keep], "cluster_labels": labels[keep], "rest": rest,
+         "edges": edges, "deformed": deformed, "edge_stress": stress, "frame": peak},
         out_png, synthetic=synthetic, title=f"{Path(metrics_path).parent.name}: pipeline")
 
 
